@@ -65,3 +65,20 @@ def test_run_lists_must_match_their_method(tmp_path):
     path = write(tmp_path, lambda r: r["train"].update(l2g_runs=["gpnet_deco"]))
     with pytest.raises(ConfigError, match="not a l2g configuration"):
         load_params(path)
+
+
+def test_renamed_key_is_reported_where_it_is_with_the_right_suggestion(tmp_path):
+    # A typo in a group: named there, even though a scale overrides the correct key.
+    def rename(raw):
+        raw["l2g"]["n_sampels"] = raw["l2g"].pop("n_samples")
+    path = write(tmp_path, rename)
+    assert "n_samples" in yaml.safe_load(path.read_text())["scales"]["smoke"]["l2g"]
+    with pytest.raises(ConfigError, match=r"unknown key 'l2g\.n_sampels' \(did you mean 'n_samples'\?\)"):
+        load_params(path)
+
+    # The same typo in a scale's override: named with its scale.
+    def rename_override(raw):
+        raw["scales"]["smoke"]["l2g"]["n_sampels"] = raw["scales"]["smoke"]["l2g"].pop("n_samples")
+    path = write(tmp_path, rename_override)
+    with pytest.raises(ConfigError, match=r"unknown key 'scales\.smoke\.l2g\.n_sampels' \(did you mean 'n_samples'\?\)"):
+        load_params(path, scale="default")

@@ -96,3 +96,39 @@ def test_shape_without_ground_truth_has_no_rule_metrics_but_simulation_counts():
     table = M.summarize(pd.DataFrame(rows))
     assert table.loc["coverage", "top100"] == 1.0            # the cone is left out
     assert table.loc["simulation_success", "top100"] == 0.75  # the cone counts
+
+
+def test_first_k_grasps_are_absolute_counts():
+    # 20 sorted predictions: only the first matches and succeeds; top 10 % = 2 grasps.
+    gt_c, gt_q = np.zeros((1, 3)), IDENTITY[None]
+    pred_c = np.tile([0.5, 0.5, 0.5], (20, 1))
+    pred_c[0] = 0.0
+    sim = np.zeros(20, bool)
+    sim[0] = True
+    out = M.view_metrics(pred_c, np.tile(IDENTITY, (20, 1)), sim, gt_c, gt_q)
+    assert out[("simulation_success", "k1")] == 1.0
+    assert out[("simulation_success", "k5")] == pytest.approx(0.2)
+    assert out[("simulation_success", "k10")] == pytest.approx(0.1)
+    assert out[("simulation_success", 10)] == pytest.approx(0.5)
+    assert out[("coverage", "k1")] == 1.0
+    # A view with 3 grasps: k5 and k10 use all 3.
+    out3 = M.view_metrics(pred_c[:3], np.tile(IDENTITY, (3, 1)), sim[:3], gt_c, gt_q)
+    assert out3[("rule_based_success", "k5")] == out3[("rule_based_success", "k10")] == pytest.approx(1 / 3)
+    rows = M.view_rows("a", 0, out3, counts=True, variant="x")
+    assert set(rows[0]) == {"shape", "view", "variant", "metric", *M.PERCENT_COLUMNS, *M.COUNT_COLUMNS}
+
+
+def test_empty_view_left_out_under_gpnet_protocol():
+    empty = M.view_metrics(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros(0, bool),
+                           np.zeros((1, 3)), IDENTITY[None], empty_as_zero=False)
+    assert all(np.isnan(v) for v in empty.values())
+    full = {(m, p): 1.0 for m in M.METRICS for p in M.TOP_PERCENTS}
+    table = M.summarize(pd.DataFrame(M.view_rows("a", 0, empty) + M.view_rows("a", 1, full)))
+    assert table.loc["simulation_success", "top10"] == 1.0      # the empty view is not averaged in
+
+
+def test_plain_rotation_distance_does_not_match_the_flipped_gripper():
+    flipped = quat_multiply(quat_about_z(10), HALF_TURN_Z)[None]
+    args = (np.zeros((1, 3)), flipped, np.zeros((1, 3)), IDENTITY[None])
+    assert M.match_matrix(*args, symmetric=True)[0, 0]
+    assert not M.match_matrix(*args, symmetric=False)[0, 0]

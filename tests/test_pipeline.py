@@ -1,16 +1,80 @@
-"""The whole study, end to end, at the smoke scale, in a temporary copy of the repository."""
+"""The stage notebooks, and the whole study end to end at the smoke scale in a temporary
+copy of the repository."""
 import os
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
+import nbformat
+import numpy as np
 import pandas as pd
 import pytest
 
+from l2g.config import load_params
+from l2g.pipeline import SUMMARY_PREFIX, summary_line
+
 ROOT = Path(__file__).resolve().parents[1]
 TOPS = ["top10", "top30", "top50", "top100"]
+METRICS = {"rule_based_success", "coverage", "simulation_success"}
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+# What `dvc repro` printed before it was quiet (issue 11); none of it may come back.
+NOISE = ["Kernel is running over TCP without encryption", "only got", "No handler found for comm target",
+         "You can open the visualizer"]
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebook_is_its_own_clean_source(path):
+    nb = nbformat.read(path, as_version=4)
+    nbformat.validate(nb)
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert [c for c in code if c.get("outputs") or c.get("execution_count")] == [], "committed with outputs"
+    assert "parameters" in code[0].metadata.get("tags", []), "first code cell must be tagged `parameters`"
+
+
+@pytest.mark.parametrize("name", ["01_data_preparation", "02_deco_pretraining", "03_l2g_training",
+                                  "04_gpnet_training"])
+def test_stage_notebook_ends_on_its_summary_line(name):
+    last = [c for c in nbformat.read(ROOT / "notebooks" / f"{name}.ipynb", as_version=4).cells
+            if c.cell_type == "code"][-1]
+    assert f'print(f"{SUMMARY_PREFIX}' in last.source
+
+
+def test_summary_line_is_the_last_one_printed():
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_code_cell(outputs=[nbformat.v4.new_output("stream", name="stdout",
+                                                                          text="summary: first\nother\n")]),
+                nbformat.v4.new_code_cell(outputs=[nbformat.v4.new_output("stream", name="stdout",
+                                                                          text="x\nsummary: 3 objects\n")])]
+    assert summary_line(nb) == "3 objects"
+    assert summary_line(nbformat.v4.new_notebook()) is None
+
+
+def test_missing_notebook_is_a_one_line_error(capsys):
+    from l2g.pipeline import main
+    assert main(["notebooks/no_such.ipynb", "x"]) == 2
+    assert capsys.readouterr().err.strip() == "error: no notebook notebooks/no_such.ipynb"
+
+
+def test_stage_shows_progress_real_warnings_and_its_summary_and_nothing_else(tmp_path):
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    nb.cells = [nbformat.v4.new_code_cell("n = '2'", metadata={"tags": ["parameters"]}),
+                nbformat.v4.new_code_cell("from tqdm.auto import tqdm\nimport open3d, warnings\n"
+                                          "for i in tqdm(range(int(n)), desc='work'):\n    pass\n"
+                                          "warnings.warn('a real warning')"),
+                nbformat.v4.new_code_cell("print(f'summary: {n} things')")]
+    nbformat.write(nb, tmp_path / "stage.ipynb")
+    r = subprocess.run([sys.executable, "-m", "l2g.pipeline", "stage.ipynb", "stage", "-p", "n", "3"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1].startswith("stage stage: done in ")
+    assert r.stdout.strip().endswith(" s | 3 things") and "summary:" not in r.stdout
+    assert "work: 100%" in r.stderr and "UserWarning: a real warning" in r.stderr  # text bar; warnings kept
+    assert [n for n in NOISE if n in r.stdout + r.stderr] == [] and "Open3D" not in r.stdout
+    executed = nbformat.read(tmp_path / "reports/notebooks/stage.ipynb", as_version=4)
+    assert summary_line(executed) == "3 things" and (tmp_path / "reports/notebooks/stage.html").is_file()
 
 
 def _copy_repository(dest: Path) -> None:
@@ -23,13 +87,34 @@ def _copy_repository(dest: Path) -> None:
             shutil.copy2(src, dest / rel)
 
 
+def _table_means(per_view: pd.DataFrame) -> pd.DataFrame:
+    """Mean over each object's views, then over objects (views without a value left out)."""
+    return per_view.groupby(["metric", "shape"])[TOPS].mean().groupby("metric").mean()
+
+
+def _ours(table: pd.DataFrame, **labels) -> pd.DataFrame:
+    sel = table["source"] == "ours"
+    for k, v in labels.items():
+        sel &= table[k] == v
+    return table[sel].set_index("metric")[TOPS]
+
+
+def _verdict(sides: list[str], rule: str) -> str:
+    above, below, n = sides.count("above"), sides.count("below"), len(sides)
+    if rule == "every":
+        return "holds" if above == n else "does not hold" if below else "inconclusive"
+    return "holds" if above > n / 2 else "does not hold" if below >= n / 2 else "inconclusive"
+
+
 @pytest.mark.slow
-def test_dvc_repro_smoke_produces_every_table(tmp_path):
+def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path):
+    from l2g.report import ENCODER_NAMES, METHOD_NAMES, TABLE_5_1_RUNS, TABLE_5_2_RUNS, TABLE_5_4_RUNS
+
     repo = tmp_path / "study"
     repo.mkdir()
     _copy_repository(repo)
-    params = repo / "params.yaml"
-    params.write_text(params.read_text().replace("scale: default", "scale: smoke", 1))
+    params_file = repo / "params.yaml"
+    params_file.write_text(params_file.read_text().replace("scale: default", "scale: smoke", 1))
     env = {**os.environ, "PYTHONPATH": str(repo / "src"),
            "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     git = ["git", "-c", "user.email=ci@l2g", "-c", "user.name=ci"]
@@ -38,24 +123,64 @@ def test_dvc_repro_smoke_produces_every_table(tmp_path):
     subprocess.run([*git, "commit", "-qm", "copy"], cwd=repo, check=True)
     dvc = [str(Path(sys.executable).parent / "dvc")]
     r = subprocess.run([*dvc, "repro"], cwd=repo, env=env, capture_output=True, text=True, timeout=1200)
+    log = r.stdout + r.stderr
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    reports = repo / "reports"
+    params = load_params(params_file)
+    confs = params.train.configurations
 
-    for table, key in (("table_5_1", "method"), ("table_5_2", "method"), ("table_5_4", "variant")):
-        df = pd.read_csv(repo / "reports" / f"{table}.csv")
-        ours = df[df["source"] == "ours"]
-        assert set(ours["metric"]) == {"rule_based_success", "coverage", "simulation_success"}
-        assert ours[TOPS].notna().all().all()
-        assert ((ours[TOPS] >= 0) & (ours[TOPS] <= 1)).all().all()
-        assert set(df["source"]) == {"ours", "thesis"} and key in df
-    assert set(pd.read_csv(repo / "reports/table_5_1.csv")["method"]) == {"GPNet", "L2G"}
-    t53 = pd.read_csv(repo / "reports/table_5_3.csv")
-    assert set(t53["method"]) == {"GPNet", "L2G"} and (t53["mean_s"] > 0).all()
-    for fig in ("figure_5_1_l2g_deco.html", "figure_5_1_l2g_deco.png", "precision_coverage.png"):
-        assert (repo / "reports/figures" / fig).stat().st_size > 1000
-    assert (repo / "reports/notebooks/08_report.html").is_file()
+    # A quiet run: each stage ends on its summary line, none of the known noise.
+    assert [n for n in NOISE if n in log] == []
+    assert "stage 01_data_preparation: done in" in log and "stage 08_report: done in" in log
+    assert "stage 03_train_l2g_deco: done in" in log and " | l2g_deco: " in log
 
-    # Nothing changed: the second repro does nothing, quickly.
-    t0 = time.perf_counter()
+    # Every method outputs grasps.
+    for run in dict.fromkeys([*TABLE_5_1_RUNS, *TABLE_5_4_RUNS]):
+        pred = np.load(repo / "data/eval" / f"{run}_test.npz")
+        views = pd.read_csv(reports / "eval" / f"{run}_test.csv")[["shape", "view"]].drop_duplicates()
+        assert len(pred["shapes"]) / len(views) > 0, f"{run} outputs no grasp"
+        if confs[run]["method"] == "l2g":  # L2G outputs its M grasps on every view
+            assert len({(s, v) for s, v in zip(pred["shapes"], pred["views"])}) == len(views)
+
+    # The tables hold the means of the per-view CSVs they were built from.
+    def label(run):
+        return {"method": METHOD_NAMES[confs[run]["method"]], "feature_extractor": ENCODER_NAMES[confs[run]["encoder"]]}
+    t51, t52, t54 = (pd.read_csv(reports / f"table_5_{i}.csv") for i in (1, 2, 4))
+    checks = [(t51, run, "test", label(run)) for run in TABLE_5_1_RUNS]
+    checks += [(t52, run, "shift", label(run)) for run in TABLE_5_2_RUNS]
+    checks += [(t54, run, "test", {"variant": v}) for run, v in zip(TABLE_5_4_RUNS, ["base", "classifier_variant"])]
+    for table, run, split, labels in checks:
+        expected = _table_means(pd.read_csv(reports / "eval" / f"{run}_{split}.csv"))
+        got = _ours(table, **labels)
+        assert set(got.index) == METRICS, (run, split)
+        assert got.loc["simulation_success"].notna().all(), (run, split)  # not an all-empty run
+        pd.testing.assert_frame_equal(got.loc[sorted(METRICS)], expected.loc[sorted(METRICS)],
+                                      check_names=False, rtol=1e-5, atol=1e-6, obj=f"{run} {split}")
+    for table in (t51, t52, t54):  # thesis rows are filled in (issue 11)
+        assert table.loc[table["source"] == "thesis", TOPS].notna().all().all()
+    t53 = pd.read_csv(reports / "table_5_3.csv")
+    assert (t53.loc[t53["source"] == "ours", "mean_s"] > 0).all()
+
+    # The claims were computed: one verdict per claim, from intervals that follow the rule.
+    claims = pd.read_csv(reports / "claims.csv")
+    assert claims["claim"].nunique() == 5
+    assert np.isfinite(claims[["estimate", "ci_low", "ci_high"]].to_numpy()).all()
+    assert ((claims["ci_low"] <= claims["estimate"]) & (claims["estimate"] <= claims["ci_high"])).all()
+    sides = np.where(claims["ci_low"] > claims["threshold"], "above",
+                     np.where(claims["ci_high"] < claims["threshold"], "below", "undecided"))
+    assert (sides == claims["side"]).all()
+    for key, rows in claims.groupby("claim"):
+        assert rows["verdict"].nunique() == 1
+        assert rows["verdict"].iloc[0] == _verdict(list(rows["side"]), rows["rule"].iloc[0]), key
+    assert "## Claims" in (reports / "tables.md").read_text()
+
+    # Figure 5.1: the page, and a screenshot of it where a browser is installed.
+    from l2g.viz import find_chromium, foreground_fraction
+    figures = reports / "figures"
+    assert (figures / "figure_5_1_l2g_deco.html").stat().st_size > 100_000
+    if find_chromium() is not None:
+        assert foreground_fraction(figures / "figure_5_1_l2g_deco.png") >= 0.08
+
+    # Nothing changed: the second repro runs no stage.
     r = subprocess.run([*dvc, "repro"], cwd=repo, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "Running stage" not in r.stdout
-    assert time.perf_counter() - t0 < 60

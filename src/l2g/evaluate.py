@@ -5,6 +5,17 @@ list in the world frame (GPNet's NMS included), every predicted grasp is simulat
 with the GPNet protocol, and :mod:`l2g.metrics` scores each view against the shape's
 positive ground truth.  Timing is the wall time of ``predict`` (cloud in, grasp list
 out, candidate generation and NMS included).
+
+Headline protocol (GPNet's evaluation): plain rotation distance, views without a grasp
+left out.  Beside it, for the test split, ``reports/eval/<run>_test_variants.csv`` holds
+per-view rows of every variant (column ``variant``; empty views there score 0, with
+``n_grasps`` to leave them out):
+
+* ``headline`` / ``symmetric_rotation``: the two rotation distances;
+* ``with_gpnet_nms`` (L2G): L2G's grasps after GPNet's NMS, a subset of the simulated
+  grasps (statuses reused, nothing resimulated);
+* ``without_nms_top100`` (GPNet): GPNet's grasps before NMS, cut to the best
+  ``NO_NMS_CAP`` per view and simulated (grasps already simulated are reused).
 """
 from __future__ import annotations
 
@@ -21,8 +32,12 @@ from l2g.data.layout import GPNetData
 from l2g.data.views import sample_points
 
 
+NO_NMS_CAP = 100          # GPNet without NMS: best grasps per view that are simulated
+HEADLINE_SYMMETRIC = False  # GPNet's plain rotation distance
+
+
 def predict_views(model, data: GPNetData, shapes: list[str], views: int, n_points: int, seed: int,
-                  progress: bool = True) -> list[dict]:
+                  progress: bool = True, desc: str = "predicting", **predict_kwargs) -> list[dict]:
     """Predictions for views 0..views-1 of each shape: one record per view."""
     records = []
     model.eval()
@@ -30,10 +45,10 @@ def predict_views(model, data: GPNetData, shapes: list[str], views: int, n_point
     # while after each call and would steal the cores from the timed network calls.
     inputs = [(shape, v, sample_points(data.cloud(shape, v), n_points, np.random.default_rng([seed, v])))
               for shape in shapes for v in range(min(views, data.num_views(shape)))]
-    for shape, v, points in tqdm(inputs, desc="predicting", disable=not progress):
+    for shape, v, points in tqdm(inputs, desc=desc, disable=not progress):
         t0 = time.perf_counter()
         with torch.no_grad():
-            grasps = model.predict(points)
+            grasps = model.predict(points, **predict_kwargs)
         seconds = time.perf_counter() - t0
         # The protocol's filters, whatever thresholds a checkpoint carries (not timed:
         # both models already apply them inside predict).
@@ -44,7 +59,10 @@ def predict_views(model, data: GPNetData, shapes: list[str], views: int, n_point
 
 def simulate_records(records: list[dict], object_dir: str | Path, workers: int = 1,
                      progress: bool = True) -> None:
-    """Simulate every predicted grasp of every record (adds `status` and `sim_success`)."""
+    """Simulate every predicted grasp of every record (adds `status` and `sim_success`):
+    contact-midpoint centres, simulated at GPNet's protocol pose (+15 mm along gripper
+    z) on each object's convex decomposition (its URDF's collision parts)."""
+    from l2g.objects.decompose import simulation_parts
     from l2g.objects.loader import load_object, load_object_folder, object_mass
     from l2g.sim import simulate_shapes
 
@@ -52,6 +70,7 @@ def simulate_records(records: list[dict], object_dir: str | Path, workers: int =
     shapes_needed = sorted({r["shape"] for r in records if len(r["centers"])})
     meshes = {s: load_object(files[s]) for s in shapes_needed}
     masses = {s: object_mass(files[s]) for s in shapes_needed}
+    parts = {s: simulation_parts(files[s]) for s in shapes_needed}
     counts = [len(r["centers"]) for r in records]
     if sum(counts):
         shapes = np.concatenate([[r["shape"]] * n for r, n in zip(records, counts)])
@@ -59,7 +78,7 @@ def simulate_records(records: list[dict], object_dir: str | Path, workers: int =
         quats = np.concatenate([r["quaternions"] for r in records])
         widths = np.concatenate([r["widths"] for r in records])
         status = simulate_shapes(meshes, shapes, centers, quats, widths, masses=masses,
-                                 workers=workers, progress=progress)
+                                 workers=workers, progress=progress, parts=parts)
     else:
         status = np.zeros(0, np.int8)
     for r, chunk in zip(records, np.split(status, np.cumsum(counts)[:-1])):
@@ -67,20 +86,83 @@ def simulate_records(records: list[dict], object_dir: str | Path, workers: int =
         r["sim_success"] = chunk == 0
 
 
-def score_records(records: list[dict], data: GPNetData) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """(per-view metric rows, precision-coverage table) of simulated records."""
-    rows, pc_views = [], []
-    positives = {}
+def _positives(data: GPNetData, shape: str, cache: dict):
+    if shape not in cache:
+        g = data.grasps(shape)
+        cache[shape] = (g["centers"][g["success"]], g["quats"][g["success"]])
+    return cache[shape]
+
+
+def score_records(records: list[dict], data: GPNetData, symmetric: bool = HEADLINE_SYMMETRIC
+                  ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(per-view metric rows, precision-coverage table) of simulated records, headline
+    protocol: views without a grasp are NaN (left out of the averages)."""
+    rows, pc_views, positives = [], [], {}
     for r in records:
-        if r["shape"] not in positives:
-            g = data.grasps(r["shape"])
-            positives[r["shape"]] = (g["centers"][g["success"]], g["quats"][g["success"]])
-        gt_c, gt_q = positives[r["shape"]]
-        m = metrics.view_metrics(r["centers"], r["quaternions"], r["sim_success"], gt_c, gt_q)
+        gt_c, gt_q = _positives(data, r["shape"], positives)
+        matches = metrics.match_matrix(r["centers"], r["quaternions"], gt_c, gt_q, symmetric=symmetric)
+        m = metrics.view_metrics(r["centers"], r["quaternions"], r["sim_success"], gt_c, gt_q,
+                                 empty_as_zero=False, matches=matches)
         rows += metrics.view_rows(r["shape"], r["view"], m)
-        pc_views.append({"scores": r["scores"], "sim_success": r["sim_success"],
-                         "matches": metrics.match_matrix(r["centers"], r["quaternions"], gt_c, gt_q)})
+        pc_views.append({"scores": r["scores"], "sim_success": r["sim_success"], "matches": matches})
     return pd.DataFrame(rows), metrics.precision_coverage(pc_views)
+
+
+def variant_rows(records: list[dict], data: GPNetData, variant: str, symmetric: bool = HEADLINE_SYMMETRIC
+                 ) -> list[dict]:
+    """Per-view rows (top k % and first k grasps) of one evaluation variant; empty views score 0."""
+    rows, positives = [], {}
+    for r in records:
+        gt_c, gt_q = _positives(data, r["shape"], positives)
+        m = metrics.view_metrics(r["centers"], r["quaternions"], r["sim_success"], gt_c, gt_q, symmetric=symmetric)
+        rows += metrics.view_rows(r["shape"], r["view"], m, counts=True, variant=variant,
+                                  n_grasps=len(r["centers"]))
+    return rows
+
+
+def _subset(record: dict, idx: np.ndarray) -> dict:
+    n = len(record["centers"])
+    return {k: (v[idx] if isinstance(v, np.ndarray) and v.ndim and len(v) == n else v) for k, v in record.items()}
+
+
+def with_nms(records: list[dict]) -> list[dict]:
+    """L2G's simulated records after GPNet's NMS (GPNet's thresholds); statuses are reused."""
+    from l2g.models.gpnet import grasp_nms
+    out = []
+    for r in records:
+        kept = grasp_nms(r["centers"], r["quaternions"], r["scores"])
+        out.append(_subset(r, np.sort(kept)))      # the records are sorted by score: keep that order
+    return out
+
+
+def _grasp_key(record: dict, center, quat) -> tuple:
+    return (record["shape"], record["view"], np.asarray(center, np.float64).tobytes(),
+            np.asarray(quat, np.float64).tobytes())
+
+
+def without_nms(model, data: GPNetData, shapes: list[str], simulated: list[dict], object_dir, params,
+                progress: bool = True, cap: int = NO_NMS_CAP) -> list[dict]:
+    """GPNet's grasps before NMS, the best `cap` per view, simulated; grasps already simulated
+    in `simulated` (the NMS run on the same views) keep their status."""
+    e = params.evaluate
+    records = predict_views(model, data, shapes, e.views, e.n_points, params.seed, progress,
+                            desc="predicting without NMS", nms=False)
+    known = {_grasp_key(r, c, q): st for r in simulated
+             for c, q, st in zip(r["centers"], r["quaternions"], r["status"])}
+    records = [_subset(r, np.arange(min(cap, len(r["centers"])))) for r in records]
+    new = []
+    for r in records:
+        status = np.array([known.get(_grasp_key(r, c, q), -1) for c, q in zip(r["centers"], r["quaternions"])],
+                          dtype=np.int16)
+        r["status"] = status
+        todo = np.flatnonzero(status < 0)
+        new.append(_subset(r, todo))
+        r["_todo"] = todo
+    simulate_records(new, object_dir, workers=e.workers, progress=progress)
+    for r, n in zip(records, new):
+        r["status"][r.pop("_todo")] = n["status"]
+        r["sim_success"] = r["status"] == 0
+    return records
 
 
 def per_object_timing(records: list[dict]) -> dict:
@@ -116,25 +198,55 @@ def evaluate_run(params, run: str, split: str, data_root: str | Path, progress: 
         raise ValueError(f"unknown split {split!r} (test or shift)")
     model, _ = load_model(f"models/{run}.pt")
     e = params.evaluate
+    object_dir = Path(data_root) / "objects"
     records = predict_views(model, data, shapes, e.views, e.n_points, params.seed, progress)
-    simulate_records(records, Path(data_root) / "objects", workers=e.workers, progress=progress)
+    simulate_records(records, object_dir, workers=e.workers, progress=progress)
     per_view, precision = score_records(records, data)
     Path("reports/eval").mkdir(parents=True, exist_ok=True)
     per_view.to_csv(f"reports/eval/{run}_{split}.csv", index=False, float_format="%.5g")
     if split == "test":
         precision.to_csv(f"reports/eval/{run}_{split}_precision.csv", index=False, float_format="%.5g")
+        rows = variant_rows(records, data, "headline") + variant_rows(records, data, "symmetric_rotation", True)
+        if params.train.configurations[run]["method"] == "l2g":
+            rows += variant_rows(with_nms(records), data, "with_gpnet_nms")
+        else:
+            rows += variant_rows(without_nms(model, data, shapes, records, object_dir, params, progress),
+                                 data, f"without_nms_top{NO_NMS_CAP}")
+        pd.DataFrame(rows).to_csv(f"reports/eval/{run}_{split}_variants.csv", index=False, float_format="%.5g")
     save_records(records, f"data/eval/{run}_{split}.npz")
     return metrics.summarize(per_view), per_view, precision
 
 
-def time_runs(params, runs: list[str], data_root: str | Path, progress: bool = True) -> pd.DataFrame:
-    """Table 5.3 (ours): per-object inference time of each run, same process, same machine."""
+def summary_line(run: str, split: str, per_view: pd.DataFrame, precision: pd.DataFrame) -> str:
+    """An evaluation's `summary:` line (l2g.pipeline repeats it with the stage time): views,
+    grasps per view, empty views, headline figures."""
+    sim = per_view[per_view["metric"] == "simulation_success"]
+    views, empty = len(sim), int(sim["top100"].isna().sum())
+    s = metrics.summarize(per_view)
+    grasps = precision["n"].iloc[0] / views if views else 0.0
+    pct = lambda v: "n/a" if np.isnan(v) else f"{v:.1%}"  # noqa: E731
+    return (f"summary: {run} ({split}): {views} views, {grasps:.1f} grasps per view, {empty} views without a grasp; "
+            f"simulation success top 10 % {pct(s.loc['simulation_success', 'top10'])}, coverage top 100 % "
+            f"{pct(s.loc['coverage', 'top100'])}")
+
+
+def timing_line(timing: pd.DataFrame) -> str:
+    """The timing stage's `summary:` line: mean time per object of each method and the ratio."""
+    t = timing.set_index("method")["mean_s"]
+    ratio = f", GPNet / L2G = {t['GPNet'] / t['L2G']:.0f}x" if {"GPNet", "L2G"} <= set(t.index) else ""
+    return "summary: timing: " + ", ".join(f"{m} {v:.3f} s" for m, v in t.items()) + f" per object{ratio}"
+
+
+def time_runs(params, runs: list[str], data_root: str | Path, progress: bool = True
+              ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Table 5.3 (ours): per-object inference time of each run, same process, same machine.
+    Returns (one summary row per run, per-object rows: method, run, shape, seconds)."""
     from l2g.report import METHOD_NAMES, machine_description
     from l2g.train import load_model
 
     torch.set_num_threads(params.train.threads)
     data = GPNetData(data_root)
-    rows = []
+    rows, per_object = [], []
     for run in runs:
         model, _ = load_model(f"models/{run}.pt")
         # One warm-up call so that lazy initialisation is not timed.
@@ -146,4 +258,6 @@ def time_runs(params, runs: list[str], data_root: str | Path, progress: bool = T
                      "grasps_mean": float(np.mean([len(r["centers"]) for r in records])),
                      "proposals_mean": float(np.mean([r.get("n_proposals", np.nan) for r in records])),
                      "machine": machine_description()})
-    return pd.DataFrame(rows)
+        seconds = pd.DataFrame(records)[["shape", "seconds"]].groupby("shape", sort=True)["seconds"].mean()
+        per_object += [{"method": method, "run": run, "shape": k, "seconds": v} for k, v in seconds.items()]
+    return pd.DataFrame(rows), pd.DataFrame(per_object)

@@ -2,19 +2,28 @@
 
 For one view of one shape, predictions are filtered (score >= 0.5, width < 0.085 m,
 centre z > 0), sorted by score, and cut to the top k % (k in 10, 30, 50, 100: the first
-``max(1, floor(k * N / 100))`` grasps).  Then:
+``max(1, floor(k * N / 100))`` grasps) or, fair to both output sizes, to the first k
+grasps (k in 1, 5, 10: columns ``k1, k5, k10``; fewer when the view has fewer).  Then:
 
-* rule-based success: the fraction of the top k % within 2.5 cm (centre) and 30 deg
-  (rotation, gripper symmetry included) of some positive ground-truth grasp;
+* rule-based success: the fraction of the top k within 2.5 cm (centre) and 30 deg
+  (rotation) of some positive ground-truth grasp;
 * coverage: the fraction of positive ground-truth grasps matched, with the same
-  thresholds, by at least one grasp of the top k %;
-* simulation success: the fraction of the top k % that the simulator scores 0.
+  thresholds, by at least one grasp of the top k;
+* simulation success: the fraction of the top k that the simulator scores 0.
 
-A view without a single prediction scores 0 on every metric (it found no grasp).  A
-shape without a single positive ground-truth grasp (e.g. a cone steeper than the
+Two protocol choices (see :func:`view_metrics`):
+
+* rotation distance: GPNet's plain ``2 acos |q.q'|`` (``symmetric=False``, the
+  headline) or the half-turn-symmetric one (``symmetric=True``: a gripper turned by
+  180 deg about its approach axis is the same grasp);
+* a view without a single prediction: GPNet leaves it out of the average
+  (``empty_as_zero=False``: NaN, the headline); the alternative scores it 0 on every
+  metric (it found no grasp).
+
+A shape without a single positive ground-truth grasp (e.g. a cone steeper than the
 friction cone) has no rule-based success or coverage (NaN, left out of the averages);
 its simulation success still counts.  Values are averaged over the views of a shape,
-then over shapes.
+then over shapes (NaN left out).
 """
 from __future__ import annotations
 
@@ -26,6 +35,9 @@ from l2g.geometry import grasp_distance
 RULE_DISTANCE = 0.025           # metres
 RULE_ANGLE = np.deg2rad(30.0)   # radians
 TOP_PERCENTS = (10, 30, 50, 100)
+TOP_COUNTS = (1, 5, 10)            # absolute number of grasps per view
+PERCENT_COLUMNS = tuple(f"top{p}" for p in TOP_PERCENTS)
+COUNT_COLUMNS = tuple(f"k{k}" for k in TOP_COUNTS)
 METRICS = ("rule_based_success", "coverage", "simulation_success")
 
 
@@ -45,52 +57,66 @@ def filter_predictions(grasps: dict, score_threshold: float = 0.5, max_width: fl
             for k, v in grasps.items()}
 
 
-def match_matrix(pred_centers, pred_quats, gt_centers, gt_quats) -> np.ndarray:
-    """(P, G) bool: prediction p is within the rule thresholds of ground truth g."""
+def match_matrix(pred_centers, pred_quats, gt_centers, gt_quats, symmetric: bool = True) -> np.ndarray:
+    """(P, G) bool: prediction p is within the rule thresholds of ground truth g
+    (``symmetric``: the rotation distance allows the gripper's half turn)."""
     if len(pred_centers) == 0 or len(gt_centers) == 0:
         return np.zeros((len(pred_centers), len(gt_centers)), dtype=bool)
-    dist, ang = grasp_distance(pred_centers, pred_quats, gt_centers, gt_quats)
+    dist, ang = grasp_distance(pred_centers, pred_quats, gt_centers, gt_quats, symmetric=symmetric)
     return (dist < RULE_DISTANCE) & (ang < RULE_ANGLE)
 
 
-def view_metrics(pred_centers, pred_quats, pred_sim_success, gt_centers, gt_quats) -> dict:
-    """Metrics of one view: {(metric, percent): value} for sorted predictions.
+def _top_metrics(matches: np.ndarray, sim, top: int, has_gt: bool) -> dict:
+    m = matches[:top]
+    return {"rule_based_success": float(m.any(axis=1).mean()) if has_gt else np.nan,
+            "coverage": float(m.any(axis=0).mean()) if has_gt else np.nan,
+            "simulation_success": float(np.asarray(sim[:top], bool).mean()) if sim is not None else np.nan}
+
+
+def view_metrics(pred_centers, pred_quats, pred_sim_success, gt_centers, gt_quats,
+                 symmetric: bool = True, empty_as_zero: bool = True, matches: np.ndarray | None = None) -> dict:
+    """Metrics of one view: {(metric, percent): value} for the top 10/30/50/100 % and
+    {(metric, "k1"|"k5"|"k10"): value} for the first 1/5/10 grasps, of sorted predictions.
 
     `gt_*` are the positive ground-truth grasps of the shape; `pred_sim_success` (P,) bool
     is the simulator's verdict on each prediction (None skips simulation success).
+    `symmetric` picks the rotation distance; a view without predictions scores 0
+    (`empty_as_zero`) or NaN (left out of the averages, GPNet's protocol).  `matches`
+    (P, G) may be passed when already computed.
     """
-    matches = match_matrix(pred_centers, pred_quats, gt_centers, gt_quats)
-    n = len(pred_centers)
+    if matches is None:
+        matches = match_matrix(pred_centers, pred_quats, gt_centers, gt_quats, symmetric=symmetric)
+    n, has_gt = len(pred_centers), len(gt_centers) > 0
+    keys = [*TOP_PERCENTS, *COUNT_COLUMNS]
+    if n == 0:
+        value = 0.0 if empty_as_zero else np.nan
+        out = {(m, k): value for m in METRICS for k in keys}
+        if not has_gt:
+            out.update({(m, k): np.nan for m in ("rule_based_success", "coverage") for k in keys})
+        return out
     out = {}
-    for pct in TOP_PERCENTS:
-        top = top_count(n, pct)
-        if top == 0:
-            out.update({(m, pct): 0.0 for m in METRICS})
-            if len(gt_centers) == 0:
-                out[("rule_based_success", pct)] = out[("coverage", pct)] = np.nan
-            continue
-        m = matches[:top]
-        out[("rule_based_success", pct)] = float(m.any(axis=1).mean()) if m.shape[1] else np.nan
-        out[("coverage", pct)] = float(m.any(axis=0).mean()) if m.shape[1] else np.nan
-        out[("simulation_success", pct)] = (
-            float(np.asarray(pred_sim_success[:top], bool).mean()) if pred_sim_success is not None else np.nan)
+    tops = [(p, top_count(n, p)) for p in TOP_PERCENTS] + [(c, min(k, n)) for c, k in zip(COUNT_COLUMNS, TOP_COUNTS)]
+    for key, top in tops:
+        out.update({(m, key): v for m, v in _top_metrics(matches, pred_sim_success, top, has_gt).items()})
     return out
 
 
-def summarize(per_view: pd.DataFrame) -> pd.DataFrame:
+def summarize(per_view: pd.DataFrame, columns=PERCENT_COLUMNS) -> pd.DataFrame:
     """Average per-view metric rows (columns shape, view, metric, top10..top100) per shape, then over shapes.
 
-    Returns one row per metric with columns top10, top30, top50, top100.
+    Returns one row per metric with the given columns (default top10, top30, top50, top100).
     """
-    cols = [f"top{p}" for p in TOP_PERCENTS]
+    cols = list(columns)
     per_shape = per_view.groupby(["metric", "shape"])[cols].mean()
     return per_shape.groupby("metric")[cols].mean().reindex(list(METRICS))
 
 
-def view_rows(shape: str, view: int, metrics: dict) -> list[dict]:
-    """Long-format rows (one per metric) of a view_metrics() result."""
-    return [{"shape": shape, "view": view, "metric": m,
-             **{f"top{p}": metrics[(m, p)] for p in TOP_PERCENTS}} for m in METRICS]
+def view_rows(shape: str, view: int, metrics: dict, counts: bool = False, **labels) -> list[dict]:
+    """Long-format rows (one per metric) of a view_metrics() result: columns shape, view,
+    [labels...], metric, top10..top100 [, k1, k5, k10 with `counts`]."""
+    return [{"shape": shape, "view": view, **labels, "metric": m,
+             **{f"top{p}": metrics[(m, p)] for p in TOP_PERCENTS},
+             **({c: metrics[(m, c)] for c in COUNT_COLUMNS} if counts else {})} for m in METRICS]
 
 
 def precision_coverage(views: list[dict], thresholds=None) -> pd.DataFrame:

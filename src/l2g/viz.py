@@ -66,21 +66,89 @@ def grid_figure(n: int, cols: int = 4, size: float = 3.0):
     return fig, axes
 
 
-def meshcat_scene(items: list[dict], spacing: float = 0.25):
-    """A meshcat Visualizer holding each item side by side.
+FIGURE_SIZE = (1200, 900)  # screenshot size (pixels) of a meshcat page
+LABEL_HEIGHT = 0.018       # m, height of an object's label in a meshcat scene
+
+
+def grid_layout(n: int, aspect: float = FIGURE_SIZE[0] / FIGURE_SIZE[1]) -> tuple[int, int]:
+    """(columns, rows) of the grid of n square cells that shows them largest in a view of
+    the given aspect (width / height)."""
+    n = max(n, 1)
+
+    def rank(cols: int):
+        rows = -(-n // cols)
+        return min(aspect / cols, 1 / rows), -cols * rows  # cell size, then fewer empty cells
+    cols = max(range(1, n + 1), key=rank)
+    return cols, -(-n // cols)
+
+
+def _label_texture(text: str, height_px: int = 48):
+    """A PNG of `text` (black on white) for a meshcat label; returns (png bytes, width / height)."""
+    import io
+
+    from PIL import Image, ImageDraw, ImageFont
+    try:
+        font = ImageFont.truetype("DejaVuSans.ttf", int(height_px * 0.7))
+    except OSError:  # no DejaVu font: PIL's built-in one
+        font = ImageFont.load_default()
+    width = int(ImageDraw.Draw(Image.new("RGB", (1, 1))).textlength(text, font=font)) + height_px // 2
+    img = Image.new("RGB", (width, height_px), "white")
+    ImageDraw.Draw(img).text((height_px // 4, height_px // 2), text, fill="black", font=font, anchor="lm")
+    buf = io.BytesIO()
+    img.save(buf, format="PNG")
+    return buf.getvalue(), width / height_px
+
+
+def _quiet_visualizer():
+    """meshcat's Visualizer without its "You can open the visualizer by visiting" print
+    (the page is written to a file; the server it names is stopped at once)."""
+    import contextlib
+    import io
+
+    import meshcat
+    with contextlib.redirect_stdout(io.StringIO()):
+        return meshcat.Visualizer()
+
+
+def close_visualizer(vis) -> None:
+    """Stop the local meshcat server a Visualizer started and close its socket."""
+    proc = getattr(vis.window, "server_proc", None)
+    if proc is not None:
+        proc.kill()
+        proc.wait()
+    vis.window.zmq_socket.close(linger=0)
+
+
+def meshcat_scene(items: list[dict]):
+    """A meshcat Visualizer holding the items in a labelled grid, framed by its camera.
 
     Each item: ``name`` and any of ``mesh`` (trimesh), ``cloud`` (P,3), ``centers`` /
-    ``quats`` / ``widths`` (grasps) and ``colors`` (one RGB triple per grasp).
-    Starts meshcat's local server (loopback); call ``.static_html()`` for a standalone page.
+    ``quats`` / ``widths`` (grasps), ``colors`` (one RGB triple per grasp) and ``label``
+    (text under the object; default the name, "" for none).  The grid stands upright (columns along x,
+    rows along z) and the camera looks at it from the front, slightly from above, at the
+    distance where the grid fills the view; cells are as large as the largest object
+    plus room for its grasps and label.  Starts meshcat's local server (loopback):
+    call ``.static_html()`` for a standalone page, then :func:`close_visualizer`.
     """
-    import meshcat
     import meshcat.geometry as mg
     import meshcat.transformations as mt
 
-    vis = meshcat.Visualizer()
+    vis = _quiet_visualizer()
+    sizes = [np.ptp(np.asarray(it["mesh"].vertices if it.get("mesh") is not None else it.get("cloud", np.zeros((1, 3)))),
+                    axis=0) for it in items] or [np.zeros(3)]
+    width = max(max(s[0], s[1]) for s in sizes) + 0.06         # grasps reach past the object
+    height = max(s[2] for s in sizes) + 0.03 + 2 * LABEL_HEIGHT  # the label goes below it
+    cols, rows = grid_layout(len(items), FIGURE_SIZE[0] / FIGURE_SIZE[1] * height / width)
+    vis["/Grid"].set_property("visible", False)
+    vis["/Axes"].set_property("visible", False)
+    vis["/Background"].set_property("top_color", [1.0, 1.0, 1.0])
+    vis["/Background"].set_property("bottom_color", [0.86, 0.88, 0.92])
     for i, item in enumerate(items):
+        row, col = divmod(i, cols)
         root = vis[f"scene/{item['name']}"]
-        root.set_transform(mt.translation_matrix([i * spacing, 0, 0]))
+        # Centred on the world origin: meshcat's orbit controls always look at the origin.
+        root.set_transform(mt.translation_matrix([(col - (cols - 1) / 2) * width, 0,
+                                                  ((rows - 1) / 2 - row) * height - height / 2 + 2 * LABEL_HEIGHT]))
         if item.get("mesh") is not None:
             m = item["mesh"]
             root["mesh"].set_object(mg.TriangularMeshGeometry(np.asarray(m.vertices), np.asarray(m.faces)),
@@ -93,23 +161,125 @@ def meshcat_scene(items: list[dict], spacing: float = 0.25):
             segs = gripper_segments(item["centers"], item["quats"], item["widths"])
             colors = item.get("colors") or [GREEN] * len(segs)
             # One LineSegments object per colour keeps the page small.
-            for rgb in {tuple(c) for c in colors}:
+            for rgb in sorted({tuple(c) for c in colors}):
                 sel = [s for s, c in zip(segs, colors) if tuple(c) == rgb]
                 pts = np.concatenate([s.reshape(-1, 3) for s in sel]).T.astype(np.float32)
                 hexcol = int(rgb[0] * 255) << 16 | int(rgb[1] * 255) << 8 | int(rgb[2] * 255)
                 root[f"grasps_{hexcol:06x}"].set_object(mg.LineSegments(mg.PointsGeometry(pts),
                                                                         mg.LineBasicMaterial(color=hexcol)))
+        if item.get("label", item["name"]):
+            png, ratio = _label_texture(item.get("label", item["name"]))
+            label_w = min(LABEL_HEIGHT * ratio, width * 0.9)
+            root["label"].set_object(mg.Box([label_w, 0.001, label_w / ratio]),
+                                     mg.MeshBasicMaterial(map=mg.ImageTexture(image=mg.PngImage(png))))
+            root["label"].set_transform(mt.translation_matrix([0, -0.05, -LABEL_HEIGHT]))
+    # Camera: in front (world -y), 12 degrees above, at the distance where the grid fills
+    # the view.  The offset is in meshcat's y-up camera frame (x right, y up, z to the viewer).
+    half_h = max(rows * height / 2, cols * width / 2 * FIGURE_SIZE[1] / FIGURE_SIZE[0])
+    distance = 1.2 * half_h / np.tan(np.radians(75 / 2))  # meshcat's default camera: 75 deg vertical
+    vis["/Cameras/default/rotated/<object>"].set_property(
+        "position", [0.0, distance * np.sin(np.radians(12)), distance * np.cos(np.radians(12))])
     return vis
 
 
-def write_meshcat_html(items: list[dict], path: str | Path) -> Path:
-    """A self-contained meshcat page (no server needed to open it) of the items."""
+def write_meshcat_html(items: list[dict], path: str | Path, title: str | None = None) -> Path:
+    """A self-contained meshcat page (no server needed to open it) of the items;
+    `title` is shown over the scene's top left corner."""
+    import html as html_lib
+
     vis = meshcat_scene(items)
     try:
-        html = vis.static_html()
+        page = vis.static_html()
     finally:
-        vis.window.server_proc.kill() if getattr(vis.window, "server_proc", None) else None
+        close_visualizer(vis)
+    if title:
+        banner = ('<div style="position:absolute;top:8px;left:12px;z-index:10;font:16px sans-serif;'
+                  f'background:rgba(255,255,255,0.8);padding:4px 8px">{html_lib.escape(title)}</div>')
+        page = page.replace("<body>", "<body>" + banner, 1)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(html)
+    path.write_text(page)
     return path
+
+
+CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
+
+
+def find_chromium() -> str | None:
+    """The headless browser that renders meshcat pages (Debian's `chromium`), or None."""
+    import shutil
+    return next((p for p in map(shutil.which, CHROMIUM_NAMES) if p), None)
+
+
+def screenshot(page: str | Path, png: str | Path, size: tuple[int, int] = FIGURE_SIZE,
+               timeout: float = 120) -> Path:
+    """A PNG of a local HTML page as headless Chromium renders it (WebGL via SwiftShader).
+
+    Raises FileNotFoundError when no Chromium is installed, RuntimeError when it fails.
+    """
+    import subprocess
+    import tempfile
+
+    browser = find_chromium()
+    if browser is None:
+        raise FileNotFoundError("chromium is not installed (as root: apt-get install -y chromium)")
+    png = Path(png).resolve()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    png.unlink(missing_ok=True)
+    with tempfile.TemporaryDirectory(prefix="l2g-chromium-") as profile:
+        cmd = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
+               "--enable-unsafe-swiftshader", "--disable-background-networking", "--disable-component-update",
+               "--disable-sync", "--disable-quic", "--no-first-run", f"--user-data-dir={profile}",
+               f"--window-size={size[0]},{size[1]}", "--hide-scrollbars", "--virtual-time-budget=5000",
+               f"--screenshot={png}", Path(page).resolve().as_uri()]
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    if not png.is_file():
+        tail = (r.stderr.strip().splitlines() or ["no output"])[-1]
+        raise RuntimeError(f"chromium wrote no screenshot of {page} (exit {r.returncode}): {tail}")
+    return png
+
+
+def foreground_fraction(png: str | Path, tolerance: int = 12) -> float:
+    """Share of an image's pixels that differ from their row's background colour.
+
+    A row's background is its most frequent colour; a pixel differs when any channel is
+    more than `tolerance` (0-255) away from it.  A blank page (or a vertical gradient) gives 0.
+    """
+    from PIL import Image
+    img = np.asarray(Image.open(png).convert("RGB")).astype(np.int16)
+    differing = 0
+    for row in img:
+        colours, counts = np.unique(row, axis=0, return_counts=True)
+        background = colours[np.argmax(counts)]
+        differing += int((np.abs(row - background).max(axis=1) > tolerance).sum())
+    return differing / (img.shape[0] * img.shape[1])
+
+
+def matplotlib_preview(items: list[dict], png: str | Path, title: str) -> Path:
+    """The fallback preview where no browser can photograph the page: a matplotlib grid."""
+    import matplotlib.pyplot as plt
+    fig, axes = grid_figure(len(items))
+    for ax, it in zip(axes, items):
+        plot_grasps(ax, cloud=it.get("cloud"), centers=it.get("centers"), quats=it.get("quats"),
+                    widths=it.get("widths"), colors=it.get("colors"), title=it.get("label", it["name"]))
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(png, dpi=90)
+    plt.close(fig)
+    return Path(png)
+
+
+def write_figure(items: list[dict], html: str | Path, png: str | Path, title: str) -> str:
+    """A meshcat page of the items and its PNG preview; returns how the PNG was made.
+
+    The preview is a headless-Chromium screenshot of the page ("screenshot").  Without
+    Chromium it says so and draws a matplotlib grid instead, titled as such ("matplotlib").
+    """
+    write_meshcat_html(items, html, title=title)
+    try:
+        screenshot(html, png)
+        return "screenshot"
+    except (FileNotFoundError, RuntimeError) as exc:
+        print(f"figure: {exc}; {png} is a matplotlib drawing, not a screenshot of {Path(html).name}")
+        matplotlib_preview(items, png, f"{title}\n(matplotlib preview: no browser screenshot of the meshcat page)")
+        return "matplotlib"

@@ -1,0 +1,219 @@
+"""The thesis' claims, each with a verdict computed from per-object results.
+
+Every claim rests on a few quantities (differences between two methods' averages, or a
+speed ratio), each compared with a threshold (0, or 20 for "dozens of times faster").
+Each quantity gets a 95 % bootstrap confidence interval over the test objects: the
+objects are resampled with replacement (the same resampled objects for both methods and
+for every quantity of a claim: paired), ``N_BOOT`` times from a fixed seed, and the
+interval is the 2.5th-97.5th percentile of the resampled quantity.
+
+Decision rule (:data:`DECISION_RULE`, printed in the report):
+
+* a quantity is *above* its threshold when its whole interval is above it, *below* when
+  its whole interval is below it, *undecided* otherwise;
+* "every" claims: **holds** if every quantity is above; **does not hold** if some
+  quantity is below; **inconclusive** otherwise;
+* "most" claims: with n quantities, **holds** if more than n/2 are above; **does not
+  hold** if at least n/2 are below (a majority above is then impossible); **inconclusive**
+  otherwise.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pandas as pd
+
+from l2g.metrics import METRICS, PERCENT_COLUMNS
+
+N_BOOT = 2000
+LEVEL = 0.95
+DOZENS = 20.0
+HOLDS, FAILS, INCONCLUSIVE = "holds", "does not hold", "inconclusive"
+
+DECISION_RULE = (
+    f"Each claim rests on quantities (a difference of two averages, or a speed ratio) with a "
+    f"{LEVEL:.0%} bootstrap confidence interval over the test objects ({N_BOOT} resamples of the "
+    f"objects with replacement, paired: the same resampled objects for both methods, fixed seed). "
+    f"A quantity is *above* its threshold (0, or {DOZENS:g}x for the speed ratio) when its whole "
+    f"interval is above it, *below* when its whole interval is below it, else *undecided*. "
+    f"Claims about **every** quantity: holds if all are above, does not hold if any is below, "
+    f"else inconclusive. Claims about **most** quantities (n of them): holds if more than n/2 are "
+    f"above, does not hold if at least n/2 are below, else inconclusive.")
+
+
+@dataclasses.dataclass
+class Quantity:
+    label: str
+    estimate: float
+    low: float
+    high: float
+    threshold: float = 0.0
+    thesis: float = np.nan       # the same quantity on the thesis' published numbers
+
+    @property
+    def side(self) -> str:
+        if self.low > self.threshold:
+            return "above"
+        if self.high < self.threshold:
+            return "below"
+        return "undecided"
+
+
+@dataclasses.dataclass
+class Claim:
+    key: str
+    text: str
+    rule: str                    # "every" or "most"
+    quantities: list
+    unit: str = "pp"             # "pp" (percentage points of a fraction) or "x" (ratio)
+
+    @property
+    def verdict(self) -> str:
+        return decide([q.side for q in self.quantities], self.rule)
+
+    @property
+    def thesis_verdict(self) -> str:
+        """The claim on the thesis' own point values (no interval): holds / does not hold / n/a."""
+        vals = [(q.thesis, q.threshold) for q in self.quantities]
+        if any(np.isnan(v) for v, _ in vals):
+            return "n/a"
+        above = sum(v > t for v, t in vals)
+        ok = above == len(vals) if self.rule == "every" else above > len(vals) / 2
+        return HOLDS if ok else FAILS
+
+
+def decide(sides: list[str], rule: str) -> str:
+    """The decision rule of the module docstring on the quantities' sides."""
+    if rule not in ("every", "most"):
+        raise ValueError(f"unknown rule {rule!r} (every or most)")
+    if not sides:
+        return INCONCLUSIVE
+    n, above, below = len(sides), sides.count("above"), sides.count("below")
+    if rule == "every":
+        return HOLDS if above == n else FAILS if below else INCONCLUSIVE
+    return HOLDS if above > n / 2 else FAILS if below >= n / 2 else INCONCLUSIVE
+
+
+# --------------------------------------------------------------------------- bootstrap
+def per_object(per_view: pd.DataFrame, metric: str, column: str) -> pd.Series:
+    """Per-object value of one metric / column: the mean over the object's views (NaN left out)."""
+    rows = per_view[per_view["metric"] == metric]
+    return rows.groupby("shape", sort=True)[column].mean()
+
+
+def resample(n_objects: int, seed: int, n_boot: int = N_BOOT) -> np.ndarray:
+    """(n_boot, n_objects) object indices, drawn with replacement from a fixed seed."""
+    if n_objects < 1:
+        raise ValueError("bootstrap: no objects to resample")
+    return np.random.default_rng(seed).integers(0, n_objects, size=(n_boot, n_objects))
+
+
+def _means(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Mean of each resample, NaN left out (an all-NaN resample gives NaN)."""
+    v = values[idx]
+    ok = ~np.isnan(v)
+    count = ok.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, np.where(ok, v, 0.0).sum(axis=1) / np.maximum(count, 1), np.nan)
+
+
+def _nanmean(v: np.ndarray) -> float:
+    """Mean with NaN left out; NaN (no warning) when nothing is left."""
+    return float(_means(np.asarray(v, float), np.arange(len(v))[None])[0]) if len(v) else np.nan
+
+
+def _aligned(*series: pd.Series) -> tuple[list[np.ndarray], int]:
+    shapes = sorted(set().union(*(s.index for s in series)))
+    return [s.reindex(shapes).to_numpy(float) for s in series], len(shapes)
+
+
+def _interval(estimate: float, boots: np.ndarray) -> tuple[float, float]:
+    boots = boots[~np.isnan(boots)]
+    if not len(boots) or np.isnan(estimate):
+        return np.nan, np.nan
+    a = (1 - LEVEL) / 2
+    return float(np.quantile(boots, a)), float(np.quantile(boots, 1 - a))
+
+
+def paired_difference(a: pd.Series, b: pd.Series, seed: int, n_boot: int = N_BOOT) -> tuple[float, float, float]:
+    """mean(a) - mean(b) over objects (per-object Series, same objects) and its bootstrap interval."""
+    (va, vb), n = _aligned(a, b)
+    idx = resample(n, seed, n_boot)
+    est = _nanmean(va) - _nanmean(vb)
+    return (est, *_interval(est, _means(va, idx) - _means(vb, idx)))
+
+
+def paired_ratio(a: pd.Series, b: pd.Series, seed: int, n_boot: int = N_BOOT) -> tuple[float, float, float]:
+    """mean(a) / mean(b) over objects and its bootstrap interval."""
+    (va, vb), n = _aligned(a, b)
+    idx = resample(n, seed, n_boot)
+    est = _nanmean(va) / _nanmean(vb)
+    return (est, *_interval(est, _means(va, idx) / _means(vb, idx)))
+
+
+def drop_difference(a: pd.DataFrame, b: pd.DataFrame, seed: int, first: str = "top10", last: str = "top100",
+                    n_boot: int = N_BOOT) -> tuple[float, float, float]:
+    """(drop of b) - (drop of a), drop = simulation success at `first` minus at `last`;
+    > 0 when a's success is the more stable one.  `a`, `b`: per-view rows."""
+    s = [per_object(df, "simulation_success", col) for df in (a, b) for col in (first, last)]
+    (a1, a2, b1, b2), n = _aligned(*s)
+    idx = resample(n, seed, n_boot)
+    est = (_nanmean(b1) - _nanmean(b2)) - (_nanmean(a1) - _nanmean(a2))
+    boots = (_means(b1, idx) - _means(b2, idx)) - (_means(a1, idx) - _means(a2, idx))
+    return (est, *_interval(est, boots))
+
+
+# --------------------------------------------------------------------------- the claims
+def outperforms(key: str, text: str, rule: str, ours: tuple[str, pd.DataFrame], others: dict[str, pd.DataFrame],
+                seed: int, thesis: dict | None = None, columns=PERCENT_COLUMNS, n_boot: int = N_BOOT) -> Claim:
+    """`ours` better than each of `others` on every metric and column (differences of means).
+
+    `ours` = (label, per-view rows); `others` = {label: per-view rows}; `thesis` =
+    {(label, metric, column): fraction} for the thesis' value of each quantity.
+    """
+    name, mine = ours
+    thesis = thesis or {}
+    quantities = []
+    for other, theirs in others.items():
+        for metric in METRICS:
+            for col in columns:
+                est, lo, hi = paired_difference(per_object(mine, metric, col), per_object(theirs, metric, col),
+                                                seed, n_boot)
+                t = thesis.get((name, metric, col), np.nan) - thesis.get((other, metric, col), np.nan)
+                quantities.append(Quantity(f"{name} - {other}, {metric.replace('_', ' ')}, {col}", est, lo, hi,
+                                           thesis=t))
+    return Claim(key, text, rule, quantities)
+
+
+def more_stable(ours: tuple[str, pd.DataFrame], others: dict[str, pd.DataFrame], seed: int,
+                thesis: dict | None = None, n_boot: int = N_BOOT) -> Claim:
+    """`ours`' simulation success drops less from top 10 % to top 100 % than each of `others`'."""
+    name, mine = ours
+    thesis = thesis or {}
+    quantities = []
+    for other, theirs in others.items():
+        est, lo, hi = drop_difference(mine, theirs, seed, n_boot=n_boot)
+        drop = lambda lab: (thesis.get((lab, "simulation_success", "top10"), np.nan)  # noqa: E731
+                            - thesis.get((lab, "simulation_success", "top100"), np.nan))
+        quantities.append(Quantity(f"drop top10->top100 of {other} - drop of {name}", est, lo, hi,
+                                   thesis=drop(other) - drop(name)))
+    return Claim("stability", f"{name}'s simulation success stays more stable than GPNet's as lower-scored "
+                 "grasps are included (its drop from top 10 % to top 100 % is smaller)", "every", quantities)
+
+
+def faster(fast: tuple[str, pd.Series], slow: tuple[str, pd.Series], seed: int, thesis_ratio: float = np.nan,
+           factor: float = DOZENS, n_boot: int = N_BOOT) -> Claim:
+    """mean per-object time of `slow` / that of `fast` >= `factor` ('dozens of times' = 20x)."""
+    est, lo, hi = paired_ratio(slow[1], fast[1], seed, n_boot)
+    q = Quantity(f"mean time {slow[0]} / mean time {fast[0]}", est, lo, hi, threshold=factor, thesis=thesis_ratio)
+    return Claim("speed", f"{fast[0]} is dozens of times faster than {slow[0]} (read as: at least {factor:g}x, "
+                 "ratio of the mean per-object inference times)", "every", [q], unit="x")
+
+
+def claims_table(claims: list[Claim]) -> pd.DataFrame:
+    """One row per quantity: claim, rule, verdict, label, estimate, ci_low, ci_high, threshold, side, thesis."""
+    return pd.DataFrame([{"claim": c.key, "rule": c.rule, "verdict": c.verdict, "thesis_verdict": c.thesis_verdict,
+                          "quantity": q.label, "estimate": q.estimate, "ci_low": q.low, "ci_high": q.high,
+                          "threshold": q.threshold, "side": q.side, "thesis": q.thesis, "unit": c.unit}
+                         for c in claims for q in c.quantities])

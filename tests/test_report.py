@@ -1,0 +1,199 @@
+"""The report: the thesis' numbers, tables in the thesis' shape, claims, metrics.json."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from l2g import report as R
+from l2g.config import load_params
+from l2g.metrics import METRICS
+from l2g.metrics import COUNT_COLUMNS as COUNTS
+from l2g.metrics import PERCENT_COLUMNS as TOPS
+
+COUNT_COLUMNS, PERCENT_COLUMNS = list(COUNTS), list(TOPS)
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "published" / "thesis_tables.csv"
+
+
+@pytest.mark.skipif(not SHARED.is_file(), reason=f"{SHARED} not available")
+def test_project_copy_equals_the_published_numbers():
+    assert R.THESIS_CSV.read_bytes() == SHARED.read_bytes()
+
+
+def test_every_thesis_cell_is_filled():
+    thesis = R.load_thesis()
+    confs = load_params(ROOT / "params.yaml").train.configurations
+    summary = pd.DataFrame(0.5, index=list(METRICS), columns=PERCENT_COLUMNS)
+    for table, runs in (("5.1", R.TABLE_5_1_RUNS), ("5.2", R.TABLE_5_2_RUNS)):
+        df = R.method_table({r: summary for r in runs}, confs, thesis[table])
+        assert not df[df["source"] == "thesis"][PERCENT_COLUMNS].isna().any().any()
+    t54 = R.variant_table(summary, summary, thesis["5.4"])
+    assert not t54[t54["source"] == "thesis"][PERCENT_COLUMNS].isna().any().any()
+    # Spot check against the thesis: L2G-DeCo simulation success, top 10 %.
+    assert thesis["5.1"][("simulation_success", "L2G", "DeCo")][0] == pytest.approx(0.9095)
+
+
+def test_bad_thesis_file_is_a_value_error(tmp_path):
+    with pytest.raises(ValueError, match="missing"):
+        R.load_thesis(tmp_path / "none.csv")
+
+
+def test_shaped_markdown_one_table_per_metric():
+    rows = []
+    for m in METRICS:
+        for method, fe, v in (("GPNet", "DeCo", 0.5), ("L2G", "DeCo", 0.8)):
+            rows.append({"metric": m, "method": method, "feature_extractor": fe, "source": "ours",
+                         **dict.fromkeys(PERCENT_COLUMNS, v)})
+            rows.append({"metric": m, "method": method, "feature_extractor": fe, "source": "thesis",
+                         **dict.fromkeys(PERCENT_COLUMNS, 0.7534)})
+    md = R.shaped_markdown(pd.DataFrame(rows), ["method", "feature_extractor"], "T")
+    tables = [t for t in md.split("**")[1::2] if t in R.METRIC_NAMES.values()]
+    assert tables == list(R.METRIC_NAMES.values())
+    assert "| L2G | DeCo | 80.0 | 80.0 | 80.0 | 80.0 | 75.3 | 75.3 | 75.3 | 75.3 | +4.7 | +4.7 | +4.7 | +4.7 |" in md
+    assert "| GPNet | DeCo | 50.0 |" in md and "-25.3" in md
+    assert md.count("| method | feature extractor | ours 10 |") == 3
+
+
+# --------------------------------------------------------------------------- the report stage
+SHAPES = [f"obj_{i}" for i in range(6)]
+
+
+def _per_view(level: float, empty_view: bool = False, counts: bool = False) -> pd.DataFrame:
+    rows = []
+    for i, s in enumerate(SHAPES):
+        for v in range(2):
+            empty = empty_view and i == 0 and v == 0
+            for m in METRICS:
+                val = np.nan if empty else level + 0.02 * i
+                row = {"shape": s, "view": v, "metric": m, **dict.fromkeys(PERCENT_COLUMNS, val)}
+                if counts:
+                    row = {"shape": s, "view": v, "variant": "headline", "n_grasps": 0 if empty else 10,
+                           "metric": m, **dict.fromkeys(PERCENT_COLUMNS, 0.0 if empty else val),
+                           **dict.fromkeys(COUNT_COLUMNS, 0.0 if empty else val)}
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+@pytest.fixture()
+def evaluated(tmp_path, monkeypatch):
+    """Synthetic evaluation outputs: L2G clearly better than GPNet, GPNet has one empty view."""
+    monkeypatch.chdir(tmp_path)
+    ev = tmp_path / "reports" / "eval"
+    ev.mkdir(parents=True)
+    levels = {"gpnet_pointnet2": 0.3, "gpnet_deco": 0.35, "l2g_deco": 0.7, "l2g_deco_variant": 0.72}
+    for run, level in levels.items():
+        gp = run.startswith("gpnet")
+        for split in ("test", "shift"):
+            _per_view(level, empty_view=gp).to_csv(ev / f"{run}_{split}.csv", index=False)
+        v = _per_view(level, empty_view=gp, counts=True)
+        sym = v.assign(variant="symmetric_rotation")
+        nms = v.assign(variant="without_nms_top100" if gp else "with_gpnet_nms")
+        pd.concat([v, sym, nms]).to_csv(ev / f"{run}_test_variants.csv", index=False)
+    pd.DataFrame([{"method": "GPNet", "run": "gpnet_pointnet2", "min_s": 0.5, "max_s": 1.5, "mean_s": 1.0,
+                   "machine": "test"}, {"method": "L2G", "run": "l2g_deco", "min_s": 0.01, "max_s": 0.03,
+                                        "mean_s": 0.02, "machine": "test"}]).to_csv(ev / "timing.csv", index=False)
+    pd.DataFrame([{"method": m, "run": r, "shape": s, "seconds": t * (1 + 0.1 * i)}
+                  for m, r, t in (("GPNet", "gpnet_pointnet2", 1.0), ("L2G", "l2g_deco", 0.02))
+                  for i, s in enumerate(SHAPES)]).to_csv(ev / "timing_per_object.csv", index=False)
+    return tmp_path, levels
+
+
+def test_build_report(evaluated):
+    tmp_path, levels = evaluated
+    params = load_params(ROOT / "params.yaml", "smoke")
+    out = R.build_report(params, "data/benchmark", out_dir=tmp_path / "reports")
+    rep = tmp_path / "reports"
+    # The tables keep their columns, and ours rows are the per-view CSVs' averages.
+    t51 = pd.read_csv(rep / "table_5_1.csv")
+    assert list(t51.columns) == ["metric", "method", "feature_extractor", "source", *PERCENT_COLUMNS]
+    assert list(pd.read_csv(rep / "table_5_4.csv").columns) == ["metric", "variant", "source", *PERCENT_COLUMNS]
+    assert list(pd.read_csv(rep / "table_5_3.csv").columns) == ["method", "source", "min_s", "max_s", "mean_s",
+                                                                "machine"]
+    l2g = t51[(t51["method"] == "L2G") & (t51["source"] == "ours")]
+    assert l2g["top10"].to_numpy() == pytest.approx([levels["l2g_deco"] + 0.05] * 3)
+    for t in ("table_5_1", "table_5_2", "table_5_4"):
+        df = pd.read_csv(rep / f"{t}.csv")
+        assert not df[df["source"] == "thesis"].isna().any().any()
+    # GPNet's empty view is left out (headline) and counted in the empty-view table.
+    gp = t51[(t51["feature_extractor"] == "PointNet++") & (t51["source"] == "ours")]
+    assert gp["top10"].to_numpy() == pytest.approx([0.35] * 3)
+    proto = pd.read_csv(rep / "protocols.csv")
+    zero = proto[(proto["run"] == "GPNet-PointNet++") & (proto["protocol"] == "empty views = 0")]
+    assert zero["top10"].to_numpy() == pytest.approx([(0.15 + sum(0.3 + 0.02 * i for i in range(1, 6))) / 6] * 3)
+    empty = pd.read_csv(rep / "empty_views.csv").set_index(["run", "split"])
+    assert empty.loc[("GPNet-PointNet++", "test"), "empty_views"] == 1
+    assert empty.loc[("L2G-DeCo", "test"), "empty_views"] == 0
+    # Claims: L2G better everywhere; speed 50x; variant only 2 pp better with no spread -> holds.
+    verdicts = {c.key: c.verdict for c in out["claims"]}
+    assert verdicts["table_5_1"] == "holds" and verdicts["table_5_2"] == "holds"
+    assert verdicts["speed"] == "holds" and verdicts["table_5_4"] == "holds"
+    assert verdicts["stability"] == "inconclusive"        # synthetic: no drop from top 10 % to 100 %
+    md = (rep / "tables.md").read_text()
+    assert "## Claims" in md and "Decision rule" in md and "nan" not in md.lower()
+    assert md.count("**rule-based success**") >= 3
+    metrics = json.loads((rep / "metrics.json").read_text())
+    assert metrics["claims"]["table_5_1"] == 1 and metrics["claims"]["stability"] == 0
+    assert metrics["l2g-deco"]["simulation_success_k1"] == pytest.approx(0.75)
+    assert "coverage_k1" not in metrics["l2g-deco"] and "rule_based_success_top50" not in metrics["l2g-deco"]
+    assert metrics["gpnet-pointnetpp"]["empty_view_rate_test"] == pytest.approx(1 / 12, abs=1e-4)
+    assert metrics["timing_mean_s"]["speedup_l2g_over_gpnet"] == 50.0
+
+
+def test_build_report_same_bytes_twice(evaluated):
+    tmp_path, _ = evaluated
+    params = load_params(ROOT / "params.yaml", "smoke")
+    R.build_report(params, "data/benchmark", out_dir=tmp_path / "a")
+    R.build_report(params, "data/benchmark", out_dir=tmp_path / "b")
+    for name in ("tables.md", "claims.csv", "metrics.json", "count_fair.csv"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+
+
+def test_missing_evaluation_is_a_value_error(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match="run the evaluation stages first"):
+        R.build_report(load_params(ROOT / "params.yaml", "smoke"), "data/benchmark", out_dir=tmp_path)
+
+
+# --------------------------------------------------------------------------- the NMS control
+def _record(centers, scores, status=None):
+    n = len(centers)
+    r = {"shape": "a", "view": 0, "seconds": 0.0, "centers": np.asarray(centers, float),
+         "quaternions": np.tile([1.0, 0, 0, 0], (n, 1)), "widths": np.full(n, 0.05),
+         "contacts": np.zeros((n, 2, 3)), "scores": np.asarray(scores, float)}
+    if status is not None:
+        r["status"] = np.asarray(status, np.int8)
+        r["sim_success"] = r["status"] == 0
+    return r
+
+
+def test_l2g_with_gpnet_nms_reuses_statuses():
+    from l2g.evaluate import with_nms
+    r = _record([[0, 0, 0.02], [0.01, 0, 0.02], [0.2, 0, 0.02]], [0.9, 0.8, 0.7], status=[0, 1, 2])
+    (out,) = with_nms([r])
+    assert out["scores"].tolist() == [0.9, 0.7]          # the near duplicate is suppressed
+    assert out["status"].tolist() == [0, 2] and out["sim_success"].tolist() == [True, False]
+
+
+def test_gpnet_without_nms_simulates_only_new_grasps_up_to_the_cap(monkeypatch):
+    import l2g.evaluate as E
+    centers = [[0.01 * i, 0, 0.02] for i in range(150)]
+    scores = np.linspace(0.99, 0.5, 150)
+    nms_run = [_record(centers[:1], scores[:1], status=[0])]
+    monkeypatch.setattr(E, "predict_views", lambda *a, **k: [_record(centers, scores)])
+    simulated = []
+
+    def fake_simulate(records, object_dir, workers=1, progress=True):
+        for r in records:
+            simulated.append(len(r["centers"]))
+            r["status"] = np.full(len(r["centers"]), 3, np.int8)
+            r["sim_success"] = r["status"] == 0
+
+    monkeypatch.setattr(E, "simulate_records", fake_simulate)
+    params = load_params(ROOT / "params.yaml", "smoke")
+    (out,) = E.without_nms(None, None, ["a"], nms_run, "objects", params, progress=False)
+    assert len(out["centers"]) == E.NO_NMS_CAP and simulated == [E.NO_NMS_CAP - 1]
+    assert out["status"][0] == 0 and (out["status"][1:] == 3).all()
+    assert out["sim_success"].sum() == 1
