@@ -4,9 +4,11 @@ often they agree, on a fixed mix of annotation candidates.
     python benchmarks/simulator.py [--objects 8] [--pairs 20] [--reference 300] [--workers 1]
                                    [--jitter 0.01]
 
-Objects are procedural (``l2g.objects.procedural.make_object``, categories in turn);
+Objects are procedural (``l2g.objects.procedural.make_object``, categories in turn),
+simulated as their V-HACD decompositions (``l2g.objects.decompose``) as in prepare;
 candidates come from ``l2g.data.annotation.sample_antipodal`` (seeded, so the mix is
-the same every run).  Speeds are grasps per second per core: CPU seconds of this
+the same every run) and are simulated at GPNet's protocol pose (+15 mm).  The last
+line prints the speed ratio, fast path / reference protocol (the goal: >= 10x).  Speeds are grasps per second per core: CPU seconds of this
 process with ``--workers 1``, wall seconds x workers otherwise (pool start-up
 included, so small runs understate them).  The reference protocol
 is run on a sample of the candidates, half of it among the grasps the fast path's
@@ -25,7 +27,8 @@ import numpy as np
 
 from l2g.data.annotation import sample_antipodal
 from l2g.objects.procedural import CATEGORIES, make_object
-from l2g.sim import Status, simulate_shapes
+from l2g.objects.decompose import decompose
+from l2g.sim import Status, protocol_pose, simulate_shapes
 from l2g.sim.protocol import placement_collision, sweep_misses_object
 from l2g.sim.world import World, object_spec
 
@@ -43,26 +46,28 @@ def jitter(centers, quats, sigma: float, rng):
 
 
 def build_mix(n_objects: int, n_pairs: int, seed: int):
-    meshes, shapes, centers, quats = {}, [], [], []
+    meshes, parts, shapes, centers, quats = {}, {}, [], [], []
     for i in range(n_objects):
         cat = CATEGORIES[i % len(CATEGORIES)]
         name = f"{cat}_{i:02d}"
         meshes[name] = make_object(cat, np.random.default_rng(seed + i))
+        parts[name] = decompose(meshes[name])
         cand = sample_antipodal(meshes[name], seed + i, n_pairs)
         shapes += [name] * len(cand["centers"])
         centers.append(cand["centers"])
         quats.append(cand["quats"])
-    return meshes, np.array(shapes), np.concatenate(centers), np.concatenate(quats)
+    return meshes, parts, np.array(shapes), np.concatenate(centers), np.concatenate(quats)
 
 
-def precheck_decided(meshes, shapes, centers, quats) -> np.ndarray:
+def precheck_decided(meshes, parts, shapes, centers, quats) -> np.ndarray:
     """True where the fast path decides without stepping (collision or missed object)."""
     out = np.zeros(len(centers), bool)
+    posed = protocol_pose(centers, quats)
     for name, mesh in meshes.items():
-        with World(object_spec(mesh)) as world:
+        with World(object_spec(mesh, parts=parts[name])) as world:
             for i in np.flatnonzero(shapes == name):
                 world.reset()
-                world.gripper.place(centers[i], quats[i, [1, 2, 3, 0]])
+                world.gripper.place(posed[i], quats[i, [1, 2, 3, 0]])
                 out[i] = (placement_collision(world, True) is not None
                           or sweep_misses_object(world))
     return out
@@ -97,16 +102,16 @@ def main(argv=None) -> None:
                     help="perturb the candidates like predictions (centre sigma, metres)")
     args = ap.parse_args(argv)
 
-    meshes, shapes, centers, quats = build_mix(args.objects, args.pairs, args.seed)
+    meshes, parts, shapes, centers, quats = build_mix(args.objects, args.pairs, args.seed)
     if args.jitter > 0:
         centers, quats = jitter(centers, quats, args.jitter, np.random.default_rng(args.seed))
     n = len(centers)
     print(f"{n} candidates on {len(meshes)} objects ({', '.join(meshes)})")
 
-    fast, fast_s = timed(lambda: simulate_shapes(meshes, shapes, centers, quats,
+    fast, fast_s = timed(lambda: simulate_shapes(meshes, shapes, centers, quats, parts=parts,
                                                  workers=args.workers, progress=False),
                          args.workers)
-    decided = precheck_decided(meshes, shapes, centers, quats)
+    decided = precheck_decided(meshes, parts, shapes, centers, quats)
     rows = [("grasps/s/core, fast path", f"{n / fast_s:.0f}"),
             ("share decided by the pre-check", f"{decided.mean():.1%}")]
 
@@ -119,8 +124,8 @@ def main(argv=None) -> None:
 
         def reference(part):
             return timed(lambda: simulate_shapes(meshes, shapes[part], centers[part], quats[part],
-                                                 workers=args.workers, progress=False,
-                                                 mode="reference"), args.workers)
+                                                 parts=parts, workers=args.workers,
+                                                 progress=False, mode="reference"), args.workers)
 
         (ref_pre, s_pre), (ref_phys, s_phys) = reference(pre), reference(phys)
         ref = np.concatenate([ref_pre, ref_phys])
@@ -155,6 +160,7 @@ def main(argv=None) -> None:
     if args.reference > 0:
         print("\nconfusion on the reference sample (rows reference, columns fast):")
         print(confusion(ref, fast[idx]))
+        print(f"\nspeed ratio fast / reference: {(n / fast_s) * ref_per_grasp:.1f}x")
 
 
 if __name__ == "__main__":

@@ -8,9 +8,10 @@ import trimesh
 
 from l2g.geometry import contacts_to_grasp
 
-# top-down across the narrow side (success), in the air beside it (untouched),
-# fingers sunk into the plane beside it (collides with the ground)
-C1 = np.array([[-0.02, 0, 0.06], [0.13, 0, 0.06], [0.13, 0, 0.01]])
+# contacts of: top-down across the narrow side (success), in the air beside it
+# (untouched), fingers sunk into the plane beside it (collides with the ground); each
+# simulated at GPNet's protocol pose, 15 mm above the contacts' midpoint
+C1 = np.array([[-0.02, 0, 0.045], [0.13, 0, 0.045], [0.13, 0, 0.0]])
 C2 = C1 + [0.04, 0, 0]
 EXPECTED = [0, 3, 1]
 
@@ -55,6 +56,30 @@ def test_simulate_one_object(case):
     with np.load(out) as res:
         np.testing.assert_array_equal(res["status"], EXPECTED)
         np.testing.assert_array_equal(res["success"], [True, False, False])
+
+
+def test_offset_zero_simulates_the_poses_as_given(case):
+    d, objects, centers, quats, widths, _ = case
+    # the protocol poses themselves, simulated with --offset 0, give the same verdicts
+    posed = d / "posed.npz"
+    np.savez(posed, centers=centers + [0, 0, 0.015], quaternions=quats)
+    out = d / "posed_out.npz"
+    proc = _run("--object", objects / "cuboid.obj", "--grasps", posed, "--out", out, "--offset", 0)
+    assert proc.returncode == 0, proc.stderr
+    with np.load(out) as res:
+        np.testing.assert_array_equal(res["status"], EXPECTED)
+    # ... while the contact midpoints as given put the fingers of the last one deeper
+    # in the plane and the first one's palm 1.5 cm lower
+    deep = d / "deep.npz"
+    np.savez(deep, centers=centers - [0, 0, 0.035], quaternions=quats)
+    proc = _run("--object", objects / "cuboid.obj", "--grasps", deep, "--out", out, "--offset", 0)
+    assert proc.returncode == 0, proc.stderr
+    with np.load(out) as res:
+        assert res["status"][2] == 1 and res["status"][1] == 1   # both now in the ground
+    for bad in ("-0.01", "0.06", "nan"):
+        _assert_error(_run("--object", objects / "cuboid.obj", "--grasps", posed, "--out",
+                           d / "never_offset.npz", "--offset", bad), "offset")
+    assert not (d / "never_offset.npz").exists()
 
 
 def test_simulate_folder_with_shapes(case):

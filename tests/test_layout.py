@@ -94,17 +94,30 @@ def test_write_read_round_trip(tmp_path):
     write_shape(tmp_path, "box_001", n_views=2, seed=1)
     L.write_splits(tmp_path, ["box_000"], ["box_001"], shift=["duck"])
     assert (tmp_path / "train_set.csv").read_text() == "box_000\n"
-    assert json.loads((tmp_path / L.MARKER).read_text())["center_offset_m"] == 0.0
+    assert json.loads((tmp_path / L.MARKER).read_text())["center_offset_m"] == 0.015
+    # what GPNet's release holds: centres at the protocol pose, contacts the contacts
+    z = quat_to_matrix(grasps["quats"])[:, :, 2]
+    released = np.load(L.candidate_path(tmp_path, "box_000", "c"))
+    np.testing.assert_allclose(released, grasps["centers"] + 0.015 * z, atol=1e-15)
+    np.testing.assert_array_equal(np.load(L.candidate_path(tmp_path, "box_000", "contact")),
+                                  grasps["contacts"])
 
     data = L.GPNetData(tmp_path)
     assert data.is_l2g
     assert (data.train_shapes, data.test_shapes, data.shift_shapes) == \
         (["box_000"], ["box_001"], ["duck"])
     got = data.grasps("box_000")
-    for key in ("centers", "quats", "widths", "contacts", "cos", "success", "status"):
+    for key in ("quats", "widths", "contacts", "cos", "success", "status"):
         np.testing.assert_array_equal(got[key], grasps[key])
+    np.testing.assert_allclose(got["centers"], grasps["centers"], atol=1e-15)   # midpoints again
     assert got["success"].dtype == bool and got["status"].dtype == np.int8
-    assert data.center_offset("box_000") == 0.0
+    assert data.center_offset("box_000") == 0.015
+    # without our marker the files read like GPNet's release: +15 mm detected
+    (tmp_path / L.MARKER).rename(tmp_path / "marker.bak")
+    plain = L.GPNetData(tmp_path)
+    assert plain.center_offset("box_000") == pytest.approx(0.015)
+    np.testing.assert_allclose(plain.grasps("box_000")["centers"], grasps["centers"], atol=1e-15)
+    (tmp_path / "marker.bak").rename(tmp_path / L.MARKER)
 
     info = data.camera_info("box_000")
     assert info["ids"] == ["view0", "view1", "view2"] and data.num_views("box_000") == 3

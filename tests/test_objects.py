@@ -7,6 +7,7 @@ import pytest
 import trimesh
 
 from l2g.objects import (CATEGORIES, SHIFT_CATEGORIES, ObjectLoadError, benchmark_objects,
+                         load_collision_parts, read_obj_parts,
                          load_object, load_object_folder, make_object, object_mass,
                          pretraining_shapes, write_objects)
 
@@ -181,20 +182,26 @@ def _box_obj(path, extents=(0.02, 0.04, 0.06)):
 
 def test_urdf_scale_and_origin(tmp_path):
     _box_obj(tmp_path / "part.obj")
-    (tmp_path / "thing.urdf").write_text("""<robot name="thing"><link name="a">
-      <visual><geometry><mesh filename="part.obj"/></geometry></visual>
-      <collision><origin xyz="0 0 1" rpy="0 0 1.5707963267948966"/>
-        <geometry><mesh filename="part.obj" scale="2 1 1"/></geometry></collision>
+    (tmp_path / "thing.urdf").write_text("""
+<?xml version="1.0"?>
+<robot name="thing"><link name="a">
+      <visual><origin xyz="0 0 1" rpy="0 0 1.5707963267948966"/>
+        <geometry><mesh filename="part.obj" scale="2 1 1"/></geometry></visual>
+      <collision><origin xyz="0 0 2"/><geometry><mesh filename="part.obj"/></geometry></collision>
       <collision><geometry><box size="1 1 1"/></geometry></collision>
-    </link></robot>""")
+    </link></robot>""")   # a blank line before <?xml, as in GPNet-simulator's files
     mesh = load_object(tmp_path / "thing.urdf")
-    # scaled to 0.04 x 0.04 x 0.06, then turned a quarter about z and lifted by 1
+    # the visual mesh: scaled to 0.04 x 0.04 x 0.06, then turned a quarter about z and lifted by 1
     assert np.allclose(mesh.extents, [0.04, 0.04, 0.06])
     assert np.allclose(mesh.bounds.mean(axis=0), [0, 0, 1])
     assert mesh.volume == pytest.approx(0.04 * 0.04 * 0.06)
+    # the simulator's parts: the collision mesh, lifted by 2
+    parts = load_collision_parts(tmp_path / "thing.urdf")
+    assert len(parts) == 1 and np.allclose(parts[0].mean(axis=0), [0, 0, 2])
+    assert np.allclose(np.ptp(parts[0], axis=0), [0.02, 0.04, 0.06])
 
 
-def test_urdf_falls_back_to_visual_and_combines_meshes(tmp_path):
+def test_urdf_combines_meshes_and_parts_fall_back_to_visual(tmp_path):
     _box_obj(tmp_path / "a.obj")
     _box_obj(tmp_path / "b.stl")
     (tmp_path / "two.urdf").write_text("""<robot name="two"><link name="l">
@@ -205,6 +212,49 @@ def test_urdf_falls_back_to_visual_and_combines_meshes(tmp_path):
     mesh = load_object(tmp_path / "two.urdf")
     assert mesh.volume == pytest.approx(2 * 0.02 * 0.04 * 0.06)
     assert mesh.extents[0] == pytest.approx(1.02)
+    parts = load_collision_parts(tmp_path / "two.urdf")   # no collision mesh: the visual ones
+    assert len(parts) == 2 and parts[1][:, 0].min() == pytest.approx(0.99)
+
+
+def test_obj_parts_are_its_o_groups(tmp_path):
+    path = tmp_path / "parts.obj"
+    path.write_text("o a\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n"
+                    "o b\nv 5 0 0\nv 6 0 0\nv 5 1 0\nv 5 0 1\nf 5 6 7\nf -4 -3 -1\nf 5 7 8\nf 6 7 8\n")
+    parts = read_obj_parts(path)
+    assert len(parts) == 2 and parts[1][:, 0].min() == 5
+    (tmp_path / "bad.obj").write_text("v 0 0 0\nf 1 2 9\n")
+    with pytest.raises(ObjectLoadError, match="bad.obj"):
+        read_obj_parts(tmp_path / "bad.obj")
+
+
+def test_written_urdf_collides_as_its_decomposition(tmp_path):
+    from l2g.objects.decompose import simulation_parts
+    bowl = [s for s in benchmark_objects(0, n_train=1, n_test=0, n_shift=0)]
+    assert bowl[0].category == "bowl"
+    write_objects(bowl, tmp_path)
+    name = bowl[0].name
+    assert 'filename="%s_vhacd.obj"' % name in (tmp_path / f"{name}.urdf").read_text()
+    parts = simulation_parts(tmp_path / f"{name}.urdf")
+    assert len(parts) >= 4                                 # a bowl is not one hull
+    assert load_object(tmp_path / f"{name}.urdf").is_watertight   # rendering: the mesh
+    # the parts keep the cavity: the bowl's centre, 1 cm above its floor, is outside them
+    import trimesh as tm
+    floor = bowl[0].mesh.bounds[0, 2]
+    probe = np.array([[0.0, 0.0, bowl[0].mesh.extents[2] * 0.8 + floor]])
+    inside = [tm.Trimesh(p).convex_hull.contains(probe)[0] for p in parts]
+    assert not any(inside) and bowl[0].mesh.convex_hull.contains(probe)[0]
+
+
+def test_folder_objects_for_the_shift_set(tmp_path):
+    from l2g.objects.catalog import folder_objects
+    _box_obj(tmp_path / "003_cracker_box.obj", (0.06, 0.16, 0.21))
+    _box_obj(tmp_path / "005_tomato_soup_can.stl")
+    specs = folder_objects(tmp_path, 5)
+    assert [s.name for s in specs] == ["shift_003_cracker_box", "shift_005_tomato_soup_can"]
+    box = specs[0].mesh
+    assert at_rest(box) and box.is_watertight
+    assert box.extents[2] == pytest.approx(0.06)          # most probable pose: lying flat
+    assert len(benchmark_objects(0, 2, 0, 1, shift_objects=str(tmp_path))) == 3
 
 
 def test_load_object_folder(tmp_path):

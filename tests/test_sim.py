@@ -26,23 +26,33 @@ def _grasp(c1, c2, cos=0.0):
     return centre, quat
 
 
-# name: (mesh, mass, c1, c2, cos, expected status, why)
+# name: (mesh, mass, c1, c2, cos, expected status).  c1, c2 are the contacts; the
+# simulator places the gripper 15 mm above their midpoint along its z (GPNet's protocol
+# pose; for a top-down grasp, 15 mm higher), so the fingers (4.8 cm tall) span
+# [midpoint - 0.9 cm, midpoint + 3.9 cm] in z and the palm starts 3.9 cm above it.
 CASES = {
-    "top_down_narrow_side": (CUBOID, None, (-0.02, 0, 0.06), (0.02, 0, 0.06), 0.0, Status.SUCCESS),
-    "in_the_air_beside": (CUBOID, None, (0.13, 0, 0.06), (0.17, 0, 0.06), 0.0, Status.UNTOUCHED),
-    "fingers_in_the_plane": (CUBOID, None, (0.13, 0, 0.01), (0.17, 0, 0.01), 0.0,
+    "top_down_narrow_side": (CUBOID, None, (-0.02, 0, 0.045), (0.02, 0, 0.045), 0.0, Status.SUCCESS),
+    "in_the_air_beside": (CUBOID, None, (0.13, 0, 0.045), (0.17, 0, 0.045), 0.0, Status.UNTOUCHED),
+    # finger bottoms 9 mm below the table
+    "fingers_in_the_plane": (CUBOID, None, (0.13, 0, 0.0), (0.17, 0, 0.0), 0.0,
                              Status.COLLIDE_GROUND),
     # centre 4 cm off the middle: the -x finger sits inside the body
-    "finger_inside_body": (CUBOID, None, (0.0, 0, 0.05), (0.08, 0, 0.05), 0.0,
+    "finger_inside_body": (CUBOID, None, (0.0, 0, 0.035), (0.08, 0, 0.035), 0.0,
                            Status.COLLIDE_OBJECT),
-    # the palm (from 2.4 cm above the centre) sunk 1.6 cm into the top
-    "palm_through_top": (CUBOID, None, (-0.02, 0, 0.04), (0.02, 0, 0.04), 0.0,
+    # the palm (3.9 cm above the midpoint) sunk 2.1 cm into the top
+    "palm_through_top": (CUBOID, None, (-0.02, 0, 0.02), (0.02, 0, 0.02), 0.0,
                          Status.COLLIDE_OBJECT),
     # pinch on the top 5 mm of an 8 cm cube: fingers squeeze 2 x 20 N with a combined
     # friction of 0.5 x 0.5, which holds at most ~10 N; 1.024 kg weighs 10 N -> it slips
-    "heavy_edge_pinch": (CUBE, HEAVY, (-0.04, 0, 0.099), (0.04, 0, 0.099), 0.0, Status.FALLEN),
+    "heavy_edge_pinch": (CUBE, HEAVY, (-0.04, 0, 0.084), (0.04, 0, 0.084), 0.0, Status.FALLEN),
     # ... while the same pinch lifts the cube at GPNet's (tiny) mass
-    "light_edge_pinch": (CUBE, None, (-0.04, 0, 0.099), (0.04, 0, 0.099), 0.0, Status.SUCCESS),
+    "light_edge_pinch": (CUBE, None, (-0.04, 0, 0.084), (0.04, 0, 0.084), 0.0, Status.SUCCESS),
+    # tilted 72 deg from top-down (cos 0.3): the palm clears the top, fingers hold the
+    # sides 1.5 cm below it
+    "tilted_side_grasp": (CUBOID, None, (-0.02, 0, 0.065), (0.02, 0, 0.065), 0.3, Status.SUCCESS),
+    # the same tilt 3.5 cm lower: the palm cuts into the body
+    "tilted_palm_in_body": (CUBOID, None, (-0.02, 0, 0.03), (0.02, 0, 0.03), 0.3,
+                            Status.COLLIDE_OBJECT),
 }
 
 
@@ -153,3 +163,66 @@ def test_gpnet_mass_convention():
     assert spec.mass == pytest.approx(2 * 0.04 * 0.06 * 0.08)
     assert spec.inertia == 0.001
     np.testing.assert_allclose(spec.com, [0, 0, 0.04], atol=1e-12)
+
+
+# The grip limit: two fingers squeeze 20 N each, combined friction 0.5 x 0.5, so a
+# side grasp holds at most 2 x 20 x 0.25 = 10 N (~1 kg).  The fast mode's quick lift
+# drops a little earlier (from ~0.8 kg); both sides of the limit are pinned, so a
+# weaker finger (12 N: 6 N, 0.6 kg) fails the first case.
+@pytest.mark.parametrize("mass, expected", [(0.6, Status.SUCCESS), (1.2, Status.FALLEN)])
+def test_grip_limit_finger_force_times_friction(mass, expected):
+    centre, quat = _grasp((-0.04, 0, 0.05), (0.04, 0, 0.05), 0.0)   # side grasp of the 8 cm cube
+    assert simulate_grasps(CUBE, centre, quat, mass=mass)[0] == expected
+    assert simulate_grasps(CUBE, centre, quat, mass=mass, mode="reference")[0] == expected
+
+
+def test_protocol_pose_is_midpoint_plus_15mm_along_gripper_z():
+    from l2g.geometry import quat_to_matrix
+    from l2g.sim import PROTOCOL_OFFSET, protocol_pose
+    centre, quat = _grasp((-0.02, 0, 0.05), (0.02, 0, 0.05), 0.5)
+    z = quat_to_matrix(quat)[0, :, 2]
+    assert PROTOCOL_OFFSET == 0.015
+    np.testing.assert_allclose(protocol_pose(centre, quat)[0], centre[0] + 0.015 * z)
+    assert z[2] > 0                                  # away from the object, palm up
+    # the offset decides verdicts: 15 mm deeper, the palm of this top-down grasp on the
+    # cuboid's top 2 cm hits the top; at the protocol pose it lifts the cuboid
+    centre, quat = _grasp((-0.02, 0, 0.055), (0.02, 0, 0.055), 0.0)
+    assert simulate_grasps(CUBOID, centre, quat)[0] == Status.SUCCESS
+    assert simulate_grasps(CUBOID, centre, quat, offset=0.0)[0] == Status.COLLIDE_OBJECT
+    shifted = protocol_pose(centre, quat)
+    assert simulate_grasps(CUBOID, shifted, quat, offset=0.0)[0] == Status.SUCCESS
+    with pytest.raises(ValueError, match="offset must be between 0 and 0.05"):
+        simulate_grasps(CUBOID, centre, quat, offset=-0.01)
+    with pytest.raises(ValueError, match="offset must be between 0 and 0.05"):
+        simulate_grasps(CUBOID, centre, quat, offset=0.06)
+
+
+def _cup(radius=0.06, height=0.06, wall=0.004):
+    """An open bowl-like cup (watertight) and its decomposition: a floor and 24 wall staves."""
+    outer = trimesh.creation.cylinder(radius, height, sections=48)
+    inner = trimesh.creation.cylinder(radius - wall, height, sections=48)
+    inner.apply_translation([0, 0, wall])
+    cup = outer.difference(inner)
+    cup.apply_translation([0, 0, height / 2 - cup.bounds[0, 2]])
+    parts = [np.array([[r * np.cos(a), r * np.sin(a), z] for r in (0.0, radius)
+                       for a in np.linspace(0, 2 * np.pi, 25)[:-1] for z in (0.0, wall)])]
+    for k in range(24):
+        a = np.linspace(2 * np.pi * k / 24, 2 * np.pi * (k + 1) / 24, 3)
+        parts.append(np.array([[r * np.cos(t), r * np.sin(t), z] for r in (radius - wall, radius)
+                               for t in a for z in (0.0, height)]))
+    return cup, parts
+
+
+def test_decomposed_cup_rim_is_graspable_but_not_its_hull():
+    cup, parts = _cup()
+    # pinch the wall at +x near the rim: one finger inside the cup, one outside
+    centre, quat = _grasp((0.056, 0, 0.05), (0.06, 0, 0.05), 0.0)
+    assert simulate_grasps(cup, centre, quat, parts=parts)[0] == Status.SUCCESS
+    assert simulate_grasps(cup, centre, quat, parts=parts, mode="reference")[0] == Status.SUCCESS
+    # as one convex hull, the inner finger starts inside the object
+    assert simulate_grasps(cup, centre, quat)[0] == Status.COLLIDE_OBJECT
+    spec = object_spec(cup, parts=parts)
+    assert len(spec.parts) == 25 and spec.mass == pytest.approx(2 * cup.volume)
+    with World(spec) as world:                       # the compound has a hull per part
+        assert len(__import__("pybullet").getCollisionShapeData(world.object, -1,
+                   physicsClientId=world.client)) == 25

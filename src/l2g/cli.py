@@ -5,10 +5,17 @@ Commands
 simulate   label grasps with the GPNet-protocol simulator::
 
     python -m l2g simulate --object MESH_OR_URDF --grasps IN.npz --out OUT.npz [--workers N]
+                           [--offset METRES] [--mode fast|reference]
 
-    IN.npz: ``centers`` (N, 3) and ``quaternions`` (N, 4, w x y z) in the object's
-    frame (the object resting on z = 0), optional ``widths`` (N,) (accepted, not used:
-    the gripper always starts fully open).  When ``--object`` is a folder of objects,
+    IN.npz: ``centers`` (N, 3) contact midpoints (as ``predict`` writes them) and
+    ``quaternions`` (N, 4, w x y z) in the object's frame (the object resting on
+    z = 0), optional ``widths`` (N,) (accepted, not used: the gripper always starts
+    fully open).  Each grasp is simulated at GPNet's protocol pose, the centre moved
+    ``--offset`` metres (default 0.015) along the gripper z axis; ``--offset 0``
+    simulates the poses exactly as given (like GPNet-simulator's pose files).  The
+    object is simulated as its convex decomposition: a URDF's collision OBJ parts
+    (GPNet-simulator's files are read as they are), a mesh's ``<stem>_vhacd.obj``,
+    an OBJ's own ``o`` parts, else V-HACD's.  When ``--object`` is a folder of objects,
     IN.npz also holds ``shapes`` (N,) strings: each grasp's object file stem.
     OUT.npz: ``status`` (N,) int8 (0 success, 1 collides with ground, 2 collides with
     object, 3 untouched, 5 fallen, 6 timeout) and ``success`` (N,) bool.
@@ -60,6 +67,9 @@ def _add_simulate(sub) -> None:
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     p.add_argument("--mode", choices=("fast", "reference"), default="fast",
                    help="fast (default) or GPNet's slower reference procedure")
+    p.add_argument("--offset", type=float, default=0.015, metavar="METRES",
+                   help="move the centres this far along the gripper z before simulating "
+                        "(GPNet's protocol: 0.015, the default; 0 = as given; at most 0.05)")
     p.set_defaults(func=_run_simulate)
 
 
@@ -81,7 +91,8 @@ def _read_grasps(path: pathlib.Path) -> dict[str, np.ndarray]:
 
 
 def _load_objects(obj: pathlib.Path, arrays: dict, grasps: pathlib.Path):
-    """(meshes by name, masses by name, shapes (N,)) for the grasps."""
+    """(meshes by name, masses by name, convex parts by name, shapes (N,)) for the grasps."""
+    from l2g.objects.decompose import simulation_parts
     from l2g.objects.loader import load_object, load_object_folder, object_mass
 
     n = len(arrays["centers"])
@@ -101,22 +112,29 @@ def _load_objects(obj: pathlib.Path, arrays: dict, grasps: pathlib.Path):
             raise UsageError(f"{grasps}: unknown shape {unknown[0]!r} (no such object in {obj})")
         meshes = {s: load_object(files[s]) for s in names}
         masses = {s: object_mass(files[s]) for s in names}
-        return meshes, masses, shapes
+        parts = {s: simulation_parts(files[s]) for s in names}
+        return meshes, masses, parts, shapes
     if not obj.exists():
         raise UsageError(f"{obj}: no such file or folder")
-    return {"object": load_object(obj)}, {"object": object_mass(obj)}, np.full(n, "object")
+    return ({"object": load_object(obj)}, {"object": object_mass(obj)},
+            {"object": simulation_parts(obj)}, np.full(n, "object"))
 
 
 def _run_simulate(args) -> int:
-    from l2g.sim import Status, simulate_shapes
+    from l2g.sim import Status, check_offset, simulate_shapes
 
     if args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    try:
+        offset = check_offset(args.offset)
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from None
     arrays = _read_grasps(args.grasps)
-    meshes, masses, shapes = _load_objects(args.object, arrays, args.grasps)
+    meshes, masses, parts, shapes = _load_objects(args.object, arrays, args.grasps)
     status = simulate_shapes(meshes, shapes, arrays["centers"], arrays["quaternions"],
                              arrays.get("widths"), masses=masses, workers=args.workers,
-                             progress=sys.stderr.isatty(), mode=args.mode)
+                             progress=sys.stderr.isatty(), mode=args.mode, parts=parts,
+                             offset=offset)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     success = status == Status.SUCCESS
     np.savez(args.out, status=status, success=success)

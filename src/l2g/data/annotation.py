@@ -12,11 +12,11 @@ contacts are above ``min_contact_z`` and the width |q - p| is at most ``max_widt
 Which exit points become pairs is ``pair_mode``:
 
 - ``"first"``: the first exit (where the ray first leaves the material).  On a
-  hollow object (bowl, mug, can rim) that is the pinch of one thin wall, which the
-  simulator, treating the object as its convex hull (DESIGN 2.3), always rejects:
-  the inner finger starts inside the hull.
+  hollow object (bowl, mug, can rim) that is the pinch of one thin wall: a rim
+  grasp, which the simulator can take now that it simulates the object's convex
+  decomposition (GPNet's protocol) rather than its hull.
 - ``"farthest"``: the farthest exit that passes the tests, i.e. the pair across the
-  whole body (through a cavity), the grasp that can succeed on the hull.
+  whole body (through a cavity).
 - ``"both"`` (default): both, the first before the farthest for each p (one pair
   when they coincide, as on any convex solid).
 
@@ -37,7 +37,7 @@ import numpy as np
 import trimesh
 
 from l2g.geometry import contacts_to_grasp, grasp_to_contacts, normalize
-from l2g.sim import simulate_grasps
+from l2g.sim import PROTOCOL_OFFSET, simulate_grasps
 from l2g.sim.gripper import MIN_WIDTH
 
 _RAY_OFFSET = 1e-5      # start rays this far inside the surface (m)
@@ -210,13 +210,17 @@ def sample_antipodal(mesh: trimesh.Trimesh, rng, n_pairs: int, friction: float =
 
 
 def annotate(mesh: trimesh.Trimesh, rng, n_pairs: int, mass: float | None = None,
-             workers: int = 1, progress: bool = False, **sample_kwargs) -> dict[str, np.ndarray]:
+             workers: int = 1, progress: bool = False, parts=None,
+             offset: float = PROTOCOL_OFFSET, **sample_kwargs) -> dict[str, np.ndarray]:
     """Candidates of :func:`sample_antipodal` labelled by the simulator.
 
     Adds ``status`` (N,) int8 (:class:`l2g.sim.Status`) and ``success`` (N,) bool to
-    the candidate arrays.  ``mass`` in kg, None = GPNet's 2 x volume.
+    the candidate arrays.  ``mass`` in kg, None = GPNet's 2 x volume.  ``parts``: the
+    object's convex decomposition (None: its convex hull).  The centres stay contact
+    midpoints; each candidate is simulated at GPNet's protocol pose, ``offset``
+    metres along its gripper z (:func:`l2g.sim.protocol_pose`).
     """
     cand = sample_antipodal(mesh, rng, n_pairs, **sample_kwargs)
     status = simulate_grasps(mesh, cand["centers"], cand["quats"], cand["widths"], mass=mass,
-                             workers=workers, progress=progress)
+                             workers=workers, progress=progress, parts=parts, offset=offset)
     return {**cand, "status": status, "success": status == 0}

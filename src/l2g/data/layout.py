@@ -16,25 +16,31 @@ The layout, under one root folder (``docs/data.md`` is the full contract)::
     shift_set.csv                               the domain-shift shapes (same format)
     l2g_layout.json                             marker: written by l2g (see below)
 
-The original release's centres sit 15 mm too far along the gripper's +z axis (away
-from the object; GPNet's own fix is ``centre - 0.015 * Z``), and its authors later
-published corrected centres, contacts and cosines in
-``annotations/candidate_contact_v2/``.  :class:`GPNetData` reads
-``_c``, ``_contact`` and ``_cos`` from ``candidate_contact_v2/`` whenever they are
-there (they are never shifted), else from ``candidate/``, whose centres it corrects
-by ``offset`` metres along -Z:
+The ``candidate/`` centres are GPNet's protocol poses, not contact midpoints: the
+gripper placed 15 mm further along its +z axis (away from the object) than the
+contacts' midpoint.  That is GPNet's protocol, not an error: its ``test.py`` moves
+every prediction ``+0.015 * Z`` before simulating it, GPNet-simulator's ``--z_move``
+does the same, and its ``get_contact_cos.py`` derives the contacts from the released
+centres with ``-0.015 * Z`` ("move away from object: avoid collision").  Its authors
+later published contact-midpoint centres, contacts and cosines in
+``annotations/candidate_contact_v2/``.  l2g writes what the release holds
+(``candidate/<shape>_c.npy`` = midpoint + 0.015 * Z, ``_contact`` the contacts, the
+marker's ``center_offset_m`` 0.015), so GPNet's own tools read our data correctly.
+:class:`GPNetData` returns contact-midpoint centres: it reads ``_c``, ``_contact``
+and ``_cos`` from ``candidate_contact_v2/`` whenever they are there (never shifted),
+else from ``candidate/``, whose centres it moves by ``offset`` metres along -Z:
 
-* ``offset="auto"`` (default): 0 when the root holds ``l2g_layout.json`` (data we
-  wrote: centres are right).  Otherwise decided per shape from ``candidate/``: when
-  the contacts' midpoints lie 15 mm (+/- 3 mm, median over the grasps) below the
-  centres along Z, the centres are the offset ones (0.015); when they coincide
-  (+/- 3 mm), the files agree with each other and are taken as corrected (0).
-  Anything else, or no contacts file, raises ``ValueError`` asking for an explicit
-  ``offset``.  Caveat: a release whose contacts were themselves computed from the
-  offset centres looks consistent and is read as corrected; the files alone cannot
-  tell (depth views do not either: the shift is along Z, tangent to the surface at
-  antipodal contacts), so pass ``offset=0.015`` for such data.
-* ``offset=0.015`` (the original release) or ``offset=0.0``: no detection.
+* ``offset="auto"`` (default): under an ``l2g_layout.json`` marker, its
+  ``center_offset_m`` (0.015; 0 in data written before layout version 2).  Otherwise
+  decided per shape from ``candidate/``: when the contacts' midpoints lie 15 mm
+  (+/- 3 mm, median over the grasps) below the centres along Z, the centres are the
+  protocol poses (0.015); when they coincide (+/- 3 mm), the centres are midpoints
+  (0).  Anything else, or no contacts file, raises ``ValueError`` asking for an
+  explicit ``offset``.  Caveat: a release whose contacts were themselves computed
+  from the shifted centres looks consistent and is read as midpoints; the files
+  alone cannot tell (depth views do not either: the shift is along Z, tangent to the
+  surface at antipodal contacts), so pass ``offset=0.015`` for such data.
+* ``offset=0.015`` (GPNet's release) or ``offset=0.0``: no detection.
 
 After the correction, contacts that are missing, or whose midpoints are more than
 1 mm from the corrected centres, are recomputed from the grasp
@@ -65,12 +71,12 @@ CAMERA_INFO_DTYPE = np.dtype([
     ("calibration_matrix", "<f8", (9,)),
     ("distance", "<f8"),
 ])
-#: The known error of the original release's centres, metres along gripper +z.
+#: GPNet's protocol: released centres = contact midpoint + this many metres along gripper +z.
 GPNET_CENTER_OFFSET = 0.015
 #: Shapes GPNet's own loader skips (listed in its train_set.csv, broken annotations).
 EXCLUDED_SHAPES = ("4eefe941048189bdb8046e84ebdc62d2",)
 MARKER = "l2g_layout.json"
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2   # 2: candidate/ centres are protocol poses (+15 mm), as GPNet's
 SPLIT_FILES = {"train": "train_set.csv", "test": "test_set.csv", "shift": "shift_set.csv"}
 CANDIDATE_KEYS = ("c", "q", "d", "contact", "cos")
 
@@ -181,7 +187,7 @@ def _write_marker(root: Path) -> None:
     info = {
         "format": "l2g GPNet-style benchmark",
         "version": LAYOUT_VERSION,
-        "center_offset_m": 0.0,
+        "center_offset_m": GPNET_CENTER_OFFSET,
         "depth_background_m": views.BACKGROUND,
         "quaternion_order": "wxyz",
         "contract": "docs/data.md",
@@ -246,8 +252,10 @@ def write_annotations(root, shape: str, grasps: dict, contact_v2: bool = False) 
     ``contacts`` (N, 2, 3), ``cos`` (N,), ``success`` (N,) bool, and optionally
     ``status`` (N,) int codes (``None`` or absent: no status file).  Stored float64 /
     bool / int8.  The contacts must be the grasp's (midpoint = centre within 10 um,
-    separation = width).  ``contact_v2=True`` also writes ``_c``, ``_contact``,
-    ``_cos`` to ``candidate_contact_v2/`` (where GPNet's latest loader reads them).
+    separation = width).  ``candidate/<shape>_c.npy`` gets GPNet's protocol poses
+    (centre + 0.015 * Z, as the release); the contacts stay the contacts.
+    ``contact_v2=True`` also writes ``_c`` (the midpoints), ``_contact``, ``_cos`` to
+    ``candidate_contact_v2/`` (where GPNet's latest loader reads them).
     """
     root = Path(root)
     _check_name(shape)
@@ -286,7 +294,9 @@ def write_annotations(root, shape: str, grasps: dict, contact_v2: bool = False) 
         raise ValueError("contacts must be centre -/+ width/2 * X (midpoint or separation "
                          "off by > 10 um)")
 
-    for key, a in arrays.items():
+    released = dict(arrays, c=c + GPNET_CENTER_OFFSET * quat_to_matrix(arrays["q"])[:, :, 2]
+                    if n else c)
+    for key, a in released.items():
         _save_npy(candidate_path(root, shape, key), a)
     if contact_v2:
         for key in ("c", "contact", "cos"):
@@ -347,6 +357,13 @@ class GPNetData:
             raise ValueError(f"offset must be 'auto' or metres, got {offset!r}")
         self.offset = offset
         self.is_l2g = (self.root / MARKER).is_file()
+        self._marker_offset = 0.0
+        if self.is_l2g:
+            try:
+                marker = json.loads((self.root / MARKER).read_text(encoding="utf-8"))
+                self._marker_offset = float(marker.get("center_offset_m", 0.0))
+            except (ValueError, TypeError, AttributeError) as exc:
+                raise ValueError(f"{self.root / MARKER}: unreadable marker ({exc})") from None
         self._camera: dict[str, dict] = {}
         self._offsets: dict[str, float] = {}
 
@@ -436,7 +453,9 @@ class GPNetData:
     def _center_offset(self, shape, centers, quats, contacts) -> float:
         if self.offset != "auto":
             return float(self.offset)
-        if self.is_l2g or len(centers) == 0:
+        if self.is_l2g:
+            return self._marker_offset
+        if len(centers) == 0:
             return 0.0
         z_axis = quat_to_matrix(quats)[:, :, 2]
         if contacts is not None:

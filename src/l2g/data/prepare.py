@@ -1,7 +1,10 @@
 """The `prepare` stage: generate the GPNet-style benchmark from a seed.
 
-Objects (train / test / shift) -> annotation (antipodal candidates labelled by the
-simulator) -> depth views -> the GPNet release layout under ``root`` (docs/data.md).
+Objects (train / test / shift; procedural or real, ``prepare.objects`` /
+``prepare.shift_objects``) -> convex decomposition (``objects/<name>_vhacd.obj``, what
+the simulator builds the object from) -> annotation (antipodal candidates labelled by
+the simulator at GPNet's protocol pose) -> depth views -> the GPNet release layout
+under ``root`` (docs/data.md).
 Objects are processed in parallel, one process per object at a time; each object
 draws from its own generator seeded by (seed, object index), so the output does not
 depend on the number of workers.  Also writes the unlabelled shapes for DeCo
@@ -22,6 +25,8 @@ from l2g.data.annotation import annotate
 from l2g.data.layout import GPNetData, write_annotations, write_splits, write_view_images
 from l2g.data.views import DepthRenderer, camera_poses
 from l2g.objects.catalog import benchmark_objects, pretraining_shapes, write_objects
+from l2g.objects.decompose import decompose, write_parts
+from l2g.objects.loader import read_obj_parts
 
 PRETRAIN_POINTS = 2048
 
@@ -29,8 +34,15 @@ PRETRAIN_POINTS = 2048
 def _object_job(job: tuple) -> dict:
     name, split, mesh_path, mass, n_pairs, n_views, seed, index = job
     mesh = trimesh.load(mesh_path, process=False, force="mesh")
+    parts_path = Path(mesh_path).with_name(f"{name}_vhacd.obj")
+    if parts_path.is_file():      # the object came with its parts (GPNet's)
+        parts = read_obj_parts(parts_path)
+    else:
+        parts = decompose(mesh)
+        write_parts(parts, parts_path)
+        parts = read_obj_parts(parts_path)   # as every later reader sees them
     rng = np.random.default_rng([seed, index])
-    grasps = annotate(mesh, rng, n_pairs, mass=mass, workers=1, progress=False)
+    grasps = annotate(mesh, rng, n_pairs, mass=mass, parts=parts, workers=1, progress=False)
     root = Path(mesh_path).parents[1]
     write_annotations(root, name, grasps)
     positions, quats = camera_poses(n_views, rng)
@@ -38,7 +50,8 @@ def _object_job(job: tuple) -> dict:
     depths = np.stack([renderer.render(p, q) for p, q in zip(positions, quats)])
     write_view_images(root, name, depths, positions, quats)
     status = np.asarray(grasps["status"])
-    return {"name": name, "candidates": len(status), "positives": int(np.sum(grasps["success"])),
+    return {"name": name, "parts": len(parts), "candidates": len(status),
+            "positives": int(np.sum(grasps["success"])),
             **{f"status_{s}": int(np.sum(status == s)) for s in (0, 1, 2, 3, 5, 6)}}
 
 
@@ -46,8 +59,11 @@ def prepare_benchmark(root: str | Path, p: Prepare, seed: int, progress: bool = 
     """Write the whole benchmark under `root`; returns one summary row per object."""
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    specs = benchmark_objects(seed, n_train=p.n_train, n_test=p.n_test, n_shift=p.n_shift)
-    objects = write_objects(specs, root / "objects", density=p.density)
+    specs = benchmark_objects(seed, n_train=p.n_train, n_test=p.n_test, n_shift=p.n_shift,
+                              objects=p.objects, shift_objects=p.shift_objects)
+    for f in (root / "objects").glob("*_vhacd.obj"):   # decompositions of an earlier run
+        f.unlink()
+    objects = write_objects(specs, root / "objects", density=p.density, decompose=False)
     jobs = [(s.name, s.split, str(root / "objects" / f"{s.name}.obj"), float(row.mass), p.pairs_per_object,
              p.train_views if s.split == "train" else p.test_views, seed, i)
             for i, (s, row) in enumerate(zip(specs, objects.itertuples()))]
@@ -62,6 +78,15 @@ def prepare_benchmark(root: str | Path, p: Prepare, seed: int, progress: bool = 
     return objects.merge(pd.DataFrame(rows), on="name")
 
 
+def _even_surface_points(mesh: trimesh.Trimesh, count: int, seed: int) -> np.ndarray:
+    """At most `count` roughly evenly spaced surface points: trimesh's sample_surface_even
+    (3 x count uniform samples, then those closer than sqrt(area / 3 count) removed), the
+    same points, without its warning when fewer than `count` survive (the caller pads)."""
+    points, _ = trimesh.sample.sample_surface(mesh, count * 3, seed=seed)
+    points, _ = trimesh.points.remove_close(points, np.sqrt(mesh.area / (3 * count)))
+    return points[:count]
+
+
 def write_pretraining_shapes(path: str | Path, root: str | Path, n_extra: int, seed: int) -> dict:
     """Unlabelled shapes for DeCo: complete surface samples of the training objects plus
     `n_extra` pybullet_data shapes (never test or shift objects).  Saved as one .npz."""
@@ -70,12 +95,12 @@ def write_pretraining_shapes(path: str | Path, root: str | Path, n_extra: int, s
     clouds, sources = [], []
     for name in data.train_shapes:
         mesh = trimesh.load(Path(root) / "objects" / f"{name}.obj", process=False, force="mesh")
-        clouds.append(trimesh.sample.sample_surface_even(mesh, PRETRAIN_POINTS, seed=int(rng.integers(2**31)))[0])
+        clouds.append(_even_surface_points(mesh, PRETRAIN_POINTS, seed=int(rng.integers(2**31))))
         sources.append(f"train:{name}")
     for i, mesh in enumerate(pretraining_shapes(seed, n_extra)):
-        clouds.append(trimesh.sample.sample_surface_even(mesh, PRETRAIN_POINTS, seed=int(rng.integers(2**31)))[0])
+        clouds.append(_even_surface_points(mesh, PRETRAIN_POINTS, seed=int(rng.integers(2**31))))
         sources.append(f"pybullet_data:{i}")
-    # sample_surface_even may return slightly fewer points: pad by resampling.
+    # Rejection leaves fewer than PRETRAIN_POINTS points on some shapes: pad by resampling.
     fixed = [c[rng.choice(len(c), PRETRAIN_POINTS, replace=len(c) < PRETRAIN_POINTS)] for c in clouds]
     out = {"points": np.stack(fixed).astype(np.float32), "sources": np.array(sources)}
     np.savez_compressed(path, **out)

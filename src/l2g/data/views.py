@@ -278,27 +278,34 @@ def render_view(mesh, position, quat) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- grasps / sampling
-def visible_grasps(cloud: np.ndarray, contacts: np.ndarray, tol: float = 0.0035
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def visible_grasps(cloud: np.ndarray, contacts: np.ndarray, tol: float = 0.0035,
+                   details: bool = False):
     """Grasps seen in a view: a contact within ``tol`` metres of the cloud.
 
     Returns ``index`` (K,) int64 of the visible grasps (ascending) and ``swap`` (K,)
     bool, True where contact 1 is the visible one and contact 0 is not (the caller
     then swaps them so that c1 is the visible contact); contact 0 is preferred when
-    both are visible.
+    both are visible.  With ``details=True`` also ``both`` (K,) bool (both contacts
+    visible) and ``point`` (K,) int64: the cloud point nearest to the visible contact
+    (contact 0 when both are).
     """
     contacts = np.asarray(contacts, dtype=np.float64)
     if contacts.ndim != 3 or contacts.shape[1:] != (2, 3):
         raise ValueError(f"contacts must be (N, 2, 3), got {contacts.shape}")
     cloud = np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
     if len(cloud) == 0 or len(contacts) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, bool)
+        empty = np.zeros(0, np.int64), np.zeros(0, bool)
+        return (*empty, np.zeros(0, bool), np.zeros(0, np.int64)) if details else empty
     tree = cKDTree(cloud)
-    d0, _ = tree.query(contacts[:, 0], k=1, distance_upper_bound=tol * (1 + 1e-9))
-    d1, _ = tree.query(contacts[:, 1], k=1, distance_upper_bound=tol * (1 + 1e-9))
+    d0, i0 = tree.query(contacts[:, 0], k=1, distance_upper_bound=tol * (1 + 1e-9))
+    d1, i1 = tree.query(contacts[:, 1], k=1, distance_upper_bound=tol * (1 + 1e-9))
     vis0, vis1 = d0 <= tol, d1 <= tol
     index = np.nonzero(vis0 | vis1)[0].astype(np.int64)
-    return index, ~vis0[index]
+    swap = ~vis0[index]
+    if not details:
+        return index, swap
+    point = np.where(swap, i1[index], i0[index]).astype(np.int64)
+    return index, swap, (vis0 & vis1)[index], point
 
 
 def sample_points(cloud: np.ndarray, n: int, rng=0, return_index: bool = False):

@@ -17,6 +17,18 @@ stable pose (``trimesh.poses.compute_stable_poses``, deterministic: the most upr
 one for meshes with a natural up axis, else the most probable one), rescaled to a
 random 5-12 cm largest side (4-8 cm for the ball) and put at rest.
 
+Real objects can replace the procedural ones (:func:`benchmark_objects` ``objects=`` /
+``shift_objects=``): GPNet-simulator's ``gpnet_data/`` folder (``urdf/<shape>.urdf``,
+``processed/<shape>.obj`` convex-decomposed, ``train_set.csv`` / ``test_set.csv``)
+for train and test, and any folder of meshes (e.g. YCB's) for the shift set.  A
+GPNet object keeps its frame and its parts (the simulator uses them as given); its
+rendering mesh is the union of the parts.  A folder mesh is made solid, turned to
+its most probable stable pose and put at rest, at the file's scale (metres).
+
+Every object is written with its convex decomposition ``<name>_vhacd.obj`` (``o``
+parts; the URDF's collision mesh, :mod:`l2g.objects.decompose`) beside the watertight
+``<name>.obj`` (the URDF's visual mesh: rendering and annotation).
+
 Every ``ObjectSpec.source`` says where its mesh came from, e.g.
 ``procedural:bowl seed=[0, 0, 0, 3]`` (the argument of ``default_rng``) or
 ``pybullet_data:duck_vhacd.obj scale=0.05321 (...)`` (scale applied to the file's units).
@@ -32,7 +44,7 @@ import numpy as np
 import pandas as pd
 import trimesh
 
-from .loader import ObjectLoadError, load_object
+from .loader import ObjectLoadError, load_collision_parts, load_object, load_object_folder, object_mass
 from .procedural import CATEGORIES, make_object, rest_on_table
 
 SPLIT_CODES = {"train": 0, "test": 1, "shift": 2, "pretrain": 3}
@@ -72,6 +84,8 @@ class ObjectSpec:
     split: str
     source: str
     mesh: trimesh.Trimesh
+    parts: list | None = None    # convex decomposition given with the object (GPNet's), else None
+    mass: float | None = None    # given with the object (GPNet's URDF), else from the volume
 
 
 # --------------------------------------------------------------------------- mesh repair
@@ -227,14 +241,87 @@ def _check_count(name: str, n) -> int:
     return int(n)
 
 
-def benchmark_objects(seed: int, n_train: int = 195, n_test: int = 30, n_shift: int = 15) -> list[ObjectSpec]:
-    """The benchmark's objects: ``n_train`` + ``n_test`` procedural objects of GPNet's
-    categories (names ``<category>_<NNN>``, numbered through train then test) and
-    ``n_shift`` domain-shift objects (names ``shift_<category>_<NNN>``)."""
+def _gpnet_category(name: str) -> str:
+    """GPNet's synthetic shapes are named ``<category><NNN>`` (cylinder007); ShapeNetSem
+    ones are hashes."""
+    stem = name.rstrip("0123456789")
+    return stem if stem != name and stem.isalpha() else "shapenetsem"
+
+
+def gpnet_objects(root, n_train: int, n_test: int) -> list[ObjectSpec]:
+    """The first ``n_train`` / ``n_test`` shapes of GPNet-simulator's ``train_set.csv`` /
+    ``test_set.csv`` under ``root`` (``urdf/<shape>.urdf`` + ``processed/<shape>.obj``),
+    each with its URDF's mass and its convex parts as given."""
+    from l2g.data.layout import read_split
+    root = pathlib.Path(root)
+    if not root.is_dir():
+        raise ObjectLoadError(f"prepare.objects: {root}: no such folder (expected 'procedural' "
+                              f"or GPNet-simulator's gpnet_data/)")
+    specs = []
+    for split, n in (("train", n_train), ("test", n_test)):
+        csv = root / f"{split}_set.csv"
+        if not csv.is_file():
+            raise ObjectLoadError(f"prepare.objects: {csv}: no such split file")
+        names = read_split(csv)[:n]
+        for name in names:
+            urdf = root / "urdf" / f"{name}.urdf"
+            if not urdf.is_file():
+                raise ObjectLoadError(f"prepare.objects: {urdf}: no such file (listed in {csv.name})")
+            parts = load_collision_parts(urdf)
+            hulls = [trimesh.Trimesh(p).convex_hull for p in parts]
+            mesh = _unite(hulls)
+            note = f"union of {len(parts)} parts"
+            if mesh is None or not mesh.is_watertight:
+                mesh, note = _hull(trimesh.util.concatenate(hulls)), "convex hull of the parts"
+            if len(mesh.faces) > MAX_FACES:
+                mesh, note = make_solid(mesh)[0], note + ", simplified"
+            specs.append(ObjectSpec(name, _gpnet_category(name), split,
+                                    f"gpnet:{urdf.relative_to(root)} ({note})", mesh,
+                                    parts=parts, mass=object_mass(urdf)))
+    return specs
+
+
+def folder_objects(folder, n: int, split: str = "shift") -> list[ObjectSpec]:
+    """The first ``n`` objects (sorted by file stem) of a folder of meshes / URDFs
+    (metres), made solid, on their most probable stable pose, at rest; names
+    ``<split>_<stem>``, category = the stem."""
+    folder = pathlib.Path(folder)
+    if not folder.is_dir():
+        raise ObjectLoadError(f"prepare.shift_objects: {folder}: no such folder (expected "
+                              f"'procedural' or a folder of meshes)")
+    files = load_object_folder(folder)
+    if not files and n:
+        raise ObjectLoadError(f"prepare.shift_objects: {folder}: no .urdf/.obj/.stl/.ply file")
+    specs = []
+    for stem, path in list(files.items())[:n]:
+        mesh, note = make_solid(load_object(path), "auto")
+        transforms, probs = trimesh.poses.compute_stable_poses(mesh)
+        mesh.apply_transform(transforms[int(np.argmax(probs))])
+        cat = "".join(ch if ch.isalnum() else "_" for ch in stem)
+        specs.append(ObjectSpec(f"{split}_{cat}", cat, split, f"folder:{path.name} ({note})",
+                                rest_on_table(mesh)))
+    return specs
+
+
+def benchmark_objects(seed: int, n_train: int = 195, n_test: int = 30, n_shift: int = 15,
+                      objects="procedural", shift_objects="procedural") -> list[ObjectSpec]:
+    """The benchmark's objects: ``n_train`` + ``n_test`` objects of GPNet's categories
+    and ``n_shift`` domain-shift objects.  ``objects`` "procedural" (names
+    ``<category>_<NNN>``, numbered through train then test) or a GPNet-simulator
+    ``gpnet_data/`` folder (:func:`gpnet_objects`); ``shift_objects`` "procedural"
+    (names ``shift_<category>_<NNN>``) or a folder of meshes (:func:`folder_objects`)."""
     seed = _check_count("seed", seed)
     n_train, n_test, n_shift = (_check_count(k, v) for k, v in
                                 (("n_train", n_train), ("n_test", n_test), ("n_shift", n_shift)))
     specs = []
+    if str(objects) != "procedural":
+        specs += gpnet_objects(objects, n_train, n_test)
+        n_train = n_test = 0
+    if str(shift_objects) != "procedural":
+        shift = folder_objects(shift_objects, n_shift)
+        n_shift = 0
+    else:
+        shift = []
     numbered = dict.fromkeys(CATEGORIES, 0)
     for split, n in (("train", n_train), ("test", n_test)):
         for ci, (cat, count) in enumerate(zip(CATEGORIES, _per_category(n))):
@@ -256,7 +343,11 @@ def benchmark_objects(seed: int, n_train: int = 195, n_test: int = 30, n_shift: 
         k = shift_numbered.get(cat, 0)
         shift_numbered[cat] = k + 1
         specs.append(ObjectSpec(f"shift_{cat}_{k:03d}", cat, "shift", src, mesh))
-    return specs
+    names = [s.name for s in specs + shift]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"object name {dup[0]!r} appears twice among the benchmark objects")
+    return specs + shift
 
 
 def pretraining_shapes(seed: int, n: int) -> list[trimesh.Trimesh]:
@@ -299,9 +390,10 @@ def _obj_text(mesh: trimesh.Trimesh) -> str:
 
 
 def _urdf_text(name: str, mass: float, com) -> str:
-    # GPNet-style: one link, the OBJ as visual and collision mesh, inertia 0.001;
-    # the inertial origin is the mesh's centre of mass.
+    # GPNet-style: one link, inertia 0.001, the inertial origin the mesh's centre of
+    # mass; the watertight OBJ as visual mesh, its convex decomposition as collision.
     mesh = f'<mesh filename="{name}.obj" scale="1 1 1"/>'
+    parts = f'<mesh filename="{name}_vhacd.obj" scale="1 1 1"/>'
     return f"""<?xml version="1.0"?>
 <robot name="{name}">
   <link name="base_link">
@@ -324,7 +416,7 @@ def _urdf_text(name: str, mass: float, com) -> str:
     <collision>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <geometry>
-        {mesh}
+        {parts}
       </geometry>
     </collision>
   </link>
@@ -332,10 +424,15 @@ def _urdf_text(name: str, mass: float, com) -> str:
 """
 
 
-def write_objects(specs, out_dir, density: float | None = None) -> pd.DataFrame:
-    """Write ``<name>.obj``, ``<name>.urdf`` per object and ``objects.csv`` into
-    ``out_dir``; returns the table.  Mass: numerically 2 * volume (m^3), GPNet's
-    convention, or ``density`` (kg/m^3) * volume when given."""
+def write_objects(specs, out_dir, density: float | None = None, decompose: bool = True) -> pd.DataFrame:
+    """Write ``<name>.obj``, ``<name>_vhacd.obj``, ``<name>.urdf`` per object and
+    ``objects.csv`` into ``out_dir``; returns the table.  Mass: the object's own when
+    it came with one (GPNet's URDF), else numerically 2 * volume (m^3), GPNet's
+    convention, or ``density`` (kg/m^3) * volume when given.  The decomposition is the
+    object's own parts, else V-HACD's (:func:`l2g.objects.decompose.decompose`;
+    ``decompose=False`` leaves it to the caller, e.g. a pool of workers)."""
+    from .decompose import decompose as vhacd
+    from .decompose import write_parts
     if density is not None and not density > 0:
         raise ValueError(f"density must be positive (kg/m^3), got {density!r}")
     out = pathlib.Path(out_dir)
@@ -344,7 +441,13 @@ def write_objects(specs, out_dir, density: float | None = None) -> pd.DataFrame:
     for spec in specs:
         volume = float(spec.mesh.volume)
         mass = 2.0 * volume if density is None else float(density) * volume
+        if spec.mass is not None and density is None:
+            mass = float(spec.mass)
         (out / f"{spec.name}.obj").write_text(_obj_text(spec.mesh))
+        if spec.parts is not None:
+            write_parts(spec.parts, out / f"{spec.name}_vhacd.obj")
+        elif decompose:
+            write_parts(vhacd(spec.mesh), out / f"{spec.name}_vhacd.obj")
         (out / f"{spec.name}.urdf").write_text(_urdf_text(spec.name, mass, spec.mesh.center_mass))
         ex, ey, ez = spec.mesh.extents
         rows.append(dict(name=spec.name, category=spec.category, split=spec.split, source=spec.source,

@@ -1,10 +1,14 @@
 """Load object meshes from mesh files (.obj, .stl, .ply) or URDF files.
 
-A URDF is read with ``xml.etree``: the meshes of its first link's ``<collision>``
-elements (or, when none has a mesh, of its ``<visual>`` elements), each with its
-``scale`` and ``<origin xyz rpy>``, file names relative to the URDF.  Everything is
-combined into one :class:`trimesh.Trimesh` in the link frame; units are whatever
-the files say (l2g's own objects are in metres).
+A URDF is read with ``xml.etree`` (leading blank lines before ``<?xml``, as in
+GPNet-simulator's files, are allowed): :func:`load_object` takes the meshes of its
+first link's ``<visual>`` elements (or, when none has a mesh, of its ``<collision>``
+elements), each with its ``scale`` and ``<origin xyz rpy>``, file names relative to
+the URDF, combined into one :class:`trimesh.Trimesh` in the link frame;
+:func:`load_collision_parts` takes the ``<collision>`` meshes (else the visual ones)
+and returns their convex parts: the ``o`` groups of an OBJ (GPNet's
+``processed/*.obj``, l2g's ``<name>_vhacd.obj``), one part per other file.  Units
+are whatever the files say (l2g's own objects are in metres).
 
 Every problem raises :class:`ObjectLoadError` (a ``ValueError``) with one line that
 names the file.
@@ -66,8 +70,9 @@ def _floats(text: str | None, n: int, default: float) -> np.ndarray:
 
 def _urdf_root(path: pathlib.Path) -> ET.Element:
     try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as exc:
+        # GPNet-simulator's URDFs start with a blank line before <?xml
+        root = ET.fromstring(path.read_text(encoding="utf-8").lstrip())
+    except (ET.ParseError, UnicodeDecodeError) as exc:
         raise ObjectLoadError(f"{path}: not valid XML ({exc})") from None
     if root.tag != "robot":
         raise ObjectLoadError(f"{path}: not a URDF (root element <{root.tag}>, expected <robot>)")
@@ -81,24 +86,23 @@ def _first_link(path: pathlib.Path) -> ET.Element:
     return link
 
 
-def _load_urdf(path: pathlib.Path) -> trimesh.Trimesh:
+def _urdf_meshes(path: pathlib.Path, prefer: str):
+    """[(mesh file, 4x4 transform incl. scale)] of the first link's ``prefer`` elements
+    ("visual" or "collision"), or of the other kind when none of those has a mesh."""
     link = _first_link(path)
-    elements = [e for e in link.findall("collision") if e.find("geometry/mesh") is not None]
+    other = "collision" if prefer == "visual" else "visual"
+    elements = [e for e in link.findall(prefer) if e.find("geometry/mesh") is not None]
     if not elements:
-        elements = [e for e in link.findall("visual") if e.find("geometry/mesh") is not None]
+        elements = [e for e in link.findall(other) if e.find("geometry/mesh") is not None]
     if not elements:
         raise ObjectLoadError(f"{path}: URDF has no mesh in its first link")
-    meshes = []
+    out = []
     for el in elements:
         mesh_el = el.find("geometry/mesh")
         filename = mesh_el.get("filename")
         if not filename:
             raise ObjectLoadError(f"{path}: <mesh> without a filename")
         filename = filename.removeprefix("file://")
-        try:
-            mesh = _load_mesh_file(path.parent / filename)
-        except ObjectLoadError as exc:
-            raise ObjectLoadError(f"{path}: mesh {exc}") from None
         scale = _floats(mesh_el.get("scale"), 3, 1.0)
         origin = el.find("origin")
         xyz = _floats(origin.get("xyz") if origin is not None else None, 3, 0.0)
@@ -106,7 +110,18 @@ def _load_urdf(path: pathlib.Path) -> trimesh.Trimesh:
         # URDF: p_link = T(xyz) Rz(yaw) Ry(pitch) Rx(roll) diag(scale) p_mesh
         tf = trimesh.transformations.euler_matrix(*rpy, axes="sxyz")
         tf[:3, 3] = xyz
-        mesh.apply_transform(tf @ np.diag(np.r_[scale, 1.0]))
+        out.append((path.parent / filename, tf @ np.diag(np.r_[scale, 1.0])))
+    return out
+
+
+def _load_urdf(path: pathlib.Path) -> trimesh.Trimesh:
+    meshes = []
+    for file, tf in _urdf_meshes(path, "visual"):
+        try:
+            mesh = _load_mesh_file(file)
+        except ObjectLoadError as exc:
+            raise ObjectLoadError(f"{path}: mesh {exc}") from None
+        mesh.apply_transform(tf)
         meshes.append(mesh)
     mesh = trimesh.util.concatenate(meshes) if len(meshes) > 1 else meshes[0]
     if mesh.volume < 0:  # a negative scale mirrors the mesh
@@ -114,9 +129,71 @@ def _load_urdf(path: pathlib.Path) -> trimesh.Trimesh:
     return mesh
 
 
+def read_obj_parts(path) -> list[np.ndarray]:
+    """Vertex arrays (k, 3) of the ``o`` / ``g`` groups of an OBJ file (the whole file
+    is one part when it has no groups); only vertices that faces use count."""
+    path = _existing(path)
+    verts, groups, current = [], [], []
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+        for line in text.splitlines():
+            tok = line.split()
+            if not tok:
+                continue
+            if tok[0] == "v":
+                verts.append([float(x) for x in tok[1:4]])
+            elif tok[0] in ("o", "g"):
+                if current:
+                    groups.append(current)
+                current = []
+            elif tok[0] == "f":
+                for t in tok[1:]:
+                    i = int(t.split("/")[0])
+                    current.append(i - 1 if i > 0 else len(verts) + i)
+    except (ValueError, IndexError) as exc:
+        raise ObjectLoadError(f"{path}: cannot read OBJ ({exc})") from None
+    if current:
+        groups.append(current)
+    verts = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
+    parts = []
+    for g in groups:
+        idx = np.unique(np.asarray(g))
+        if idx.min() < 0 or idx.max() >= len(verts):
+            raise ObjectLoadError(f"{path}: face index out of range")
+        if len(idx) >= 4:
+            parts.append(verts[idx])
+    if not parts:
+        raise ObjectLoadError(f"{path}: OBJ has no part with faces")
+    if not all(np.isfinite(p).all() for p in parts):
+        raise ObjectLoadError(f"{path}: mesh has non-finite vertex coordinates")
+    return parts
+
+
+def load_collision_parts(path) -> list[np.ndarray]:
+    """Convex parts (vertex arrays, object frame) that the simulator builds the object
+    from: the ``o`` groups of the URDF's collision OBJ (or of an OBJ given directly);
+    an .stl / .ply file is one part (its convex hull)."""
+    path = _existing(path)
+    if path.suffix.lower() == ".urdf":
+        files = _urdf_meshes(path, "collision")
+    else:
+        files = [(path, np.eye(4))]
+    parts = []
+    for file, tf in files:
+        if file.suffix.lower() == ".obj":
+            try:
+                raw = read_obj_parts(file)
+            except ObjectLoadError as exc:
+                raise ObjectLoadError(f"{path}: mesh {exc}" if file != path else str(exc)) from None
+        else:
+            raw = [np.asarray(_load_mesh_file(file).vertices)]
+        parts += [trimesh.transform_points(p, tf) for p in raw]
+    return parts
+
+
 def load_object(path) -> trimesh.Trimesh:
-    """The object's mesh from a .obj / .stl / .ply file or a .urdf file (all its
-    meshes combined into one Trimesh)."""
+    """The object's mesh from a .obj / .stl / .ply file or a .urdf file (its visual
+    meshes, else its collision meshes, combined into one Trimesh)."""
     path = _existing(path)
     if path.suffix.lower() == ".urdf":
         return _load_urdf(path)

@@ -14,7 +14,8 @@ import numpy as np
 import trimesh
 from tqdm.auto import tqdm
 
-from l2g.sim.protocol import MODES, run_batch, validate_grasps
+from l2g.sim.protocol import (FAST_SOLVER_ITERATIONS, MODES, PROTOCOL_OFFSET, check_offset, protocol_pose, run_batch,
+                              validate_grasps)
 from l2g.sim.world import ObjectSpec, World, object_spec
 
 CHUNK = 64
@@ -36,7 +37,7 @@ def _world_for(name: str) -> World:
     if _WORLD is None or _WORLD[0] != name:
         if _WORLD is not None:
             _WORLD[1].close()
-        _WORLD = (name, World(_SPECS[name]))
+        _WORLD = (name, World(_SPECS[name], FAST_SOLVER_ITERATIONS))
     return _WORLD[1]
 
 
@@ -52,31 +53,39 @@ def _check_workers(workers: int) -> int:
     return int(workers)
 
 
-def simulate_shapes(meshes: dict[str, trimesh.Trimesh], shapes, centers, quats, widths=None,
+def simulate_shapes(meshes: dict[str, trimesh.Trimesh | None], shapes, centers, quats, widths=None,
                     masses: dict[str, float | None] | None = None, workers: int = 1,
                     progress: bool = True, *, precheck: bool = True,
-                    mode: str = "fast") -> np.ndarray:
+                    mode: str = "fast", parts: dict | None = None,
+                    offset: float = PROTOCOL_OFFSET) -> np.ndarray:
     """Statuses (N,) int8 of grasps on several objects, each in its own frame at rest.
 
     ``shapes[i]`` names the object (a key of ``meshes``) of grasp i; ``centers`` (N, 3)
-    and ``quats`` (N, 4) w,x,y,z are in that object's frame.  ``widths`` are checked
-    for shape but not used: the gripper always starts fully open, as in GPNet.
-    ``masses`` maps names to masses in kg (missing or None: GPNet's 2 x volume).
-    ``workers`` > 1 runs a pool of that many processes; ``mode`` is ``"fast"`` or
-    ``"reference"`` (see :mod:`l2g.sim.protocol`).
+    are contact midpoints and ``quats`` (N, 4) w,x,y,z, in that object's frame; each
+    grasp is simulated at the protocol pose ``centre + offset * Z``
+    (:func:`l2g.sim.protocol.protocol_pose`; GPNet's 15 mm by default, 0 = as given).
+    ``widths`` are checked for shape but not used: the gripper always starts fully
+    open, as in GPNet.  ``parts`` maps names to convex decompositions (lists of vertex
+    arrays, e.g. :func:`l2g.objects.load_collision_parts`); an object without parts is
+    simulated as its mesh's convex hull.  ``masses`` maps names to masses in kg
+    (missing or None: GPNet's 2 x volume).  ``workers`` > 1 runs a pool of that many
+    processes; ``mode`` is ``"fast"`` or ``"reference"`` (see :mod:`l2g.sim.protocol`).
     """
     workers = _check_workers(workers)
+    offset = check_offset(offset)
     if mode not in MODES:
         raise ValueError(f"unknown simulation mode {mode!r} (expected one of {MODES})")
     centers, quats = validate_grasps(centers, quats, widths)
+    centers = protocol_pose(centers, quats, offset)
     shapes = np.asarray(shapes, dtype=str)
     if shapes.shape != (len(centers),):
         raise ValueError(f"shapes must have shape ({len(centers)},), got {shapes.shape}")
     unknown = sorted(set(shapes.tolist()) - set(meshes))
     if unknown:
         raise ValueError(f"unknown shape {unknown[0]!r} (not among the {len(meshes)} objects given)")
-    masses = masses or {}
-    specs = {name: object_spec(meshes[name], masses.get(name)) for name in sorted(set(shapes.tolist()))}
+    masses, parts = masses or {}, parts or {}
+    specs = {name: object_spec(meshes[name], masses.get(name), parts=parts.get(name))
+             for name in sorted(set(shapes.tolist()))}
 
     tasks = []
     for name in specs:
@@ -106,13 +115,16 @@ def simulate_shapes(meshes: dict[str, trimesh.Trimesh], shapes, centers, quats, 
     return out
 
 
-def simulate_grasps(mesh: trimesh.Trimesh, centers, quats, widths=None, *,
+def simulate_grasps(mesh: trimesh.Trimesh | None, centers, quats, widths=None, *,
                     mass: float | None = None, workers: int = 1, progress: bool = False,
-                    precheck: bool = True, mode: str = "fast") -> np.ndarray:
+                    precheck: bool = True, mode: str = "fast", parts=None,
+                    offset: float = PROTOCOL_OFFSET) -> np.ndarray:
     """Statuses (N,) int8 (:class:`l2g.sim.Status` values) of grasps on one object.
 
-    The object rests in its own frame on the plane z = 0; ``centers`` (N, 3) and
-    ``quats`` (N, 4) w,x,y,z are in that frame.  ``widths`` are accepted for the
+    The object rests in its own frame on the plane z = 0; ``centers`` (N, 3) (contact
+    midpoints, simulated at ``centre + offset * Z``, GPNet's protocol pose) and
+    ``quats`` (N, 4) w,x,y,z are in that frame.  ``parts``: the object's convex
+    decomposition (None: the mesh's convex hull).  ``widths`` are accepted for the
     grasp format only (GPNet's gripper always starts fully open).  ``mass`` in kg,
     None = GPNet's (twice the volume in m^3, inertia 0.001).  ``precheck`` decides
     placement collisions and missed objects geometrically, without stepping.
@@ -120,4 +132,5 @@ def simulate_grasps(mesh: trimesh.Trimesh, centers, quats, widths=None, *,
     n = len(np.asarray(centers))
     return simulate_shapes({"object": mesh}, np.full(n, "object"), centers, quats, widths,
                            masses={"object": mass}, workers=workers, progress=progress,
-                           precheck=precheck, mode=mode)
+                           precheck=precheck, mode=mode, parts={"object": parts},
+                           offset=offset)

@@ -1,5 +1,13 @@
 """GPNet's grasp-evaluation protocol (DESIGN 2.3): statuses and the two ways to run it.
 
+The protocol pose: a grasp given by its contact midpoint (what annotation produces,
+what the models predict) is simulated with the gripper moved ``PROTOCOL_OFFSET`` =
+15 mm along its own +z axis, away from the object (:func:`protocol_pose`).  That is
+GPNet's protocol: its ``test.py`` moves every prediction ``+0.015 * Z`` before
+simulating it, GPNet-simulator's ``--z_move`` does the same, and GPNet's released
+annotation centres are these poses (``get_contact_cos.py`` recovers the contacts
+with ``-0.015 * Z``).  :func:`l2g.sim.simulate_grasps` applies it (``offset=``).
+
 Both modes run the same protocol on the same gripper and object model:
 
 1. place the open gripper at the grasp pose; a penetration of the plane deeper than
@@ -12,13 +20,17 @@ The gripper always starts fully open (0.085 m), as in GPNet; a grasp's width doe
 not enter the simulation.
 
 ``"fast"`` (default) builds one world per object and restores its saved rest state
-before every grasp.  The fingers close together under velocity control (0.15 m/s,
-20 N each) until both touch the object, then squeeze with position targets 1 mm
-beyond where they touched (like GPNet's last 1 mm step); the gripper lifts at
-0.25 m/s (reached over 6 steps) and holds still for 12 steps before the verdict.
-Every phase has a bounded number of steps.  With ``precheck`` (default) the
-placement collisions come from closest-point queries and a grasp whose finger sweep
-region stays 2 mm clear of the object's hull is UNTOUCHED, both without stepping;
+before every grasp.  The fingers close together under velocity control (0.3 m/s,
+20 N each) until both touch the object, then squeeze for 6 steps with position
+targets 1 mm beyond where they touched (like GPNet's last 1 mm step); the gripper
+lifts at 0.75 m/s (reached over 6 steps) and holds still for 6 steps before the
+verdict.  These speeds and step counts (before: 0.15 m/s closing, 8 squeeze steps,
+0.25 m/s lift, 12 hold steps) make a physics-decided grasp ~2x faster and change
+~1 % of its verdicts; the grip limit (2 x 20 N x 0.25 friction) then drops objects
+from ~0.8 kg where the reference mode holds them to ~1 kg (GPNet's objects weigh under 1 g).  Every phase has a bounded
+number of steps.  With ``precheck`` (default) the placement collisions come from
+closest-point queries against the object's convex parts and a grasp whose finger
+sweep region stays 2 mm clear of every part is UNTOUCHED, both without stepping;
 otherwise the fingers start closing just short of their clearance to the object
 and the plane (they would meet nothing before that).  ``precheck=False`` finds
 the same verdicts by simulation alone.
@@ -29,8 +41,8 @@ placement contacts from PyBullet's collision detection, closing from 0.084 m to
 per step, then a position-controlled lift run until it is within 1e-4 m of +5 cm.
 Two details differ from GPNet's code: its "one contact deeper than 3 mm" test is
 replaced by one more 1 mm step once both fingers touch (rigid contacts on heavier
-objects never sink 3 mm), and the lift's speed limit is the fast mode's (a sudden
-start makes Bullet drop light objects that a smooth lift holds).
+objects never sink 3 mm), and the lift's speed limit ramps up to 0.25 m/s over 6
+steps (a sudden start makes Bullet drop light objects that a smooth lift holds).
 """
 from __future__ import annotations
 
@@ -41,6 +53,34 @@ import pybullet as pb
 
 from l2g.sim.gripper import FINGER_TRAVEL, FINGERS, MAX_WIDTH, MIN_WIDTH
 from l2g.sim.world import TIME_STEP, ObjectSpec, World
+
+
+#: GPNet's protocol: simulate a grasp at its contact midpoint + 15 mm along gripper z.
+PROTOCOL_OFFSET = 0.015
+#: Largest plausible offset (m): beyond it the fingers cannot reach the contacts.
+MAX_OFFSET = 0.05
+
+
+def check_offset(offset) -> float:
+    """The offset in metres; ValueError when negative, over 5 cm or not a number."""
+    try:
+        value = float(offset)
+    except (TypeError, ValueError):
+        raise ValueError(f"offset must be a number of metres, got {offset!r}") from None
+    if not (np.isfinite(value) and 0.0 <= value <= MAX_OFFSET):
+        raise ValueError(f"offset must be between 0 and {MAX_OFFSET} m (GPNet's protocol: "
+                         f"{PROTOCOL_OFFSET}), got {offset!r}")
+    return value
+
+
+def protocol_pose(centers, quats, offset: float = PROTOCOL_OFFSET) -> np.ndarray:
+    """Where the gripper is simulated: ``centers + offset * Z`` (N, 3), Z the gripper z
+    axis of the (N, 4) w,x,y,z ``quats`` (pointing away from the object, to the palm)."""
+    from l2g.geometry import quat_to_matrix
+    centers = np.asarray(centers, dtype=np.float64)
+    if len(centers) == 0 or offset == 0:
+        return centers.copy()
+    return centers + float(offset) * quat_to_matrix(np.asarray(quats, np.float64))[:, :, 2]
 
 
 class Status(IntEnum):
@@ -63,18 +103,20 @@ FINGER_FORCE = 20.0       # N, per finger
 HOLD_FORCE = 1000.0       # N, the lift joints
 
 # fast mode
-CLOSE_SPEED = 0.15        # m/s per finger: fully open to closed in ~67 steps
-SQUEEZE_STEPS = 8         # after both fingers touch, before lifting
+CLOSE_SPEED = 0.3         # m/s per finger: fully open to closed in ~34 steps
+SQUEEZE_STEPS = 6         # after both fingers touch, before lifting
 SQUEEZE_DEPTH = 0.001     # m: finger targets beyond where they touched (one GPNet step)
-LIFT_SPEED = 0.25         # m/s
+LIFT_SPEED = 0.75         # m/s
 LIFT_RAMP_STEPS = 6       # steps to reach LIFT_SPEED
-HOLD_STEPS = 12           # after the lift, before the verdict
+HOLD_STEPS = 6            # after the lift, before the verdict
+FAST_SOLVER_ITERATIONS = 50   # PyBullet's default: 20 would under-solve friction (heavy objects drop)
 STALL_SPEED = 1e-3        # m/s: a finger slower than this is not closing any more
 STALL_STEPS = 10
 LOST_STEPS = 5            # lift: no finger touching for this many steps -> fallen
 MAX_CLOSE_STEPS = 240     # closing must end within 1 s
 
 # reference mode
+REFERENCE_LIFT_SPEED = 0.25   # m/s, the lift's speed limit
 SETTLE_TOL = 1e-4         # m per step
 MAX_SETTLE_STEPS = 240
 MAX_LIFT_STEPS = 1000
@@ -245,7 +287,7 @@ def grasp_reference(spec: ObjectSpec, position, quat_xyzw) -> Status:
             # the speed limit ramps up as in fast mode: a sudden start makes Bullet drop
             # light objects that a smooth lift holds
             g.lift_position(target, HOLD_FORCE,
-                            max_velocity=LIFT_SPEED * min(1.0, (i + 1) / LIFT_RAMP_STEPS))
+                            max_velocity=REFERENCE_LIFT_SPEED * min(1.0, (i + 1) / LIFT_RAMP_STEPS))
             world.step()
             if np.max(np.abs(g.lift_positions() - target)) < SETTLE_TOL:
                 break
@@ -294,7 +336,7 @@ def run_batch(spec: ObjectSpec, centers: np.ndarray, quats_wxyz: np.ndarray,
     out = np.empty(len(centers), dtype=np.int8)
     own = mode == "fast" and world is None
     if own:
-        world = World(spec)
+        world = World(spec, FAST_SOLVER_ITERATIONS)
     try:
         for i, (pos, q) in enumerate(zip(centers.tolist(), quats.tolist())):
             if mode == "fast":
