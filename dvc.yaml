@@ -11,6 +11,7 @@ stages:
       - src/l2g/data/annotation.py
       - src/l2g/data/views.py
       - src/l2g/data/layout.py
+      - src/l2g/data/prepare.py
     params:
       - scale
       - seed
@@ -57,6 +58,7 @@ stages:
         - src/l2g/models
         - src/l2g/train.py
         - src/l2g/data/dataset.py
+        - src/l2g/data/views.py
         - data/benchmark
         - models/deco_pretrained.pt
       params:
@@ -72,6 +74,8 @@ stages:
         - train.val_objects
         - train.val_views
         - train.threads
+        - train.device
+        - train.temperature_lr
         - train.cls_grasps
         - train.cls_positive_ratio
         - pretrain.deco_dynamic_graph
@@ -95,6 +99,7 @@ stages:
         - src/l2g/models
         - src/l2g/train.py
         - src/l2g/data/dataset.py
+        - src/l2g/data/views.py
         - data/benchmark
         - models/deco_pretrained.pt
       params:
@@ -110,6 +115,8 @@ stages:
         - train.val_objects
         - train.val_views
         - train.threads
+        - train.device
+        - train.temperature_lr
         - train.cls_grasps
         - train.cls_positive_ratio
         - pretrain.deco_dynamic_graph
@@ -133,6 +140,7 @@ stages:
         - notebooks/05_evaluation.ipynb
         - src/l2g/evaluate.py
         - src/l2g/metrics.py
+        - src/l2g/models/gpnet.py
         - src/l2g/sim
         - data/benchmark
         - models/${item}.pt
@@ -149,6 +157,8 @@ stages:
         - reports/eval/${item}_test.csv:
             cache: false
         - reports/eval/${item}_test_precision.csv:
+            cache: false
+        - reports/eval/${item}_test_variants.csv:
             cache: false
         - reports/notebooks/05_evaluate_${item}.html:
             cache: false
@@ -209,6 +219,8 @@ stages:
     outs:
       - reports/eval/timing.csv:
           cache: false
+      - reports/eval/timing_per_object.csv:
+          cache: false
       - reports/notebooks/07_timing.html:
           cache: false
 
@@ -217,11 +229,17 @@ stages:
     deps:
       - notebooks/08_report.ipynb
       - src/l2g/report.py
+      - src/l2g/claims.py
+      - src/l2g/metrics.py
+      - docs/thesis_tables.csv
       - src/l2g/viz.py
       - reports/eval
       - data/eval
       - data/benchmark
     params:
+      - scale
+      - seed            # the claims' bootstrap
+      - train.configurations
       - evaluate.figure_objects
     outs:
       - reports/table_5_1.csv:
@@ -232,6 +250,14 @@ stages:
           cache: false
       - reports/table_5_4.csv:
           cache: false
+      - reports/count_fair.csv:
+          cache: false
+      - reports/protocols.csv:
+          cache: false
+      - reports/empty_views.csv:
+          cache: false
+      - reports/claims.csv:
+          cache: false
       - reports/tables.md:
           cache: false
       - reports/figures:
@@ -241,3 +267,35 @@ stages:
     metrics:
       - reports/metrics.json:
           cache: false
+
+# `dvc plots show` (or `dvc plots diff` across experiments): training curves of the
+# trained runs and precision vs coverage on the test objects.
+plots:
+  - training_loss:
+      title: Training and validation loss per epoch
+      x: epoch
+      y:
+        reports/train/l2g_deco.csv: [train_total, val_total]
+        reports/train/l2g_deco_variant.csv: [train_total, val_total]
+        reports/train/gpnet_pointnet2.csv: [train_total, val_total]
+        reports/train/gpnet_deco.csv: [train_total, val_total]
+  - l2g_classifier_accuracy:
+      title: L2G grasp classifier accuracy (validation)
+      x: epoch
+      y:
+        reports/train/l2g_deco.csv: val_cls_accuracy
+        reports/train/l2g_deco_variant.csv: val_cls_accuracy
+  - gpnet_grasp_accuracy:
+      title: GPNet grasp accuracy (validation)
+      x: epoch
+      y:
+        reports/train/gpnet_pointnet2.csv: val_grasp_accuracy
+        reports/train/gpnet_deco.csv: val_grasp_accuracy
+  - precision_coverage:
+      title: Precision (simulation success) vs coverage over score thresholds
+      x: coverage
+      y:
+        reports/eval/l2g_deco_test_precision.csv: precision
+        reports/eval/l2g_deco_variant_test_precision.csv: precision
+        reports/eval/gpnet_pointnet2_test_precision.csv: precision
+        reports/eval/gpnet_deco_test_precision.csv: precision

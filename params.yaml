@@ -10,12 +10,17 @@ prepare:
   n_train: 195
   n_test: 30
   n_shift: 15
-  pairs_per_object: 120
+  # antipodal pairs x 9-18 pitches: ~5.4k annotated candidates per object (paper: ~100k, GPNet's)
+  pairs_per_object: 400
   train_views: 10
   test_views: 5
   density: null
   workers: 2
   n_pretrain_shapes: 200
+  # object sources: procedural, or GPNet-simulator's gpnet_data/ (urdf/, processed/,
+  # train_set.csv, test_set.csv) for train/test and a folder of meshes (YCB) for the shift set
+  objects: procedural
+  shift_objects: procedural
 
 pretrain:
   # ~0.06 s per 512-point shape per step here (0.16 s at 1024): 6 epochs of ~800 shapes
@@ -42,19 +47,27 @@ train:
     gpnet_pointnet2: {method: gpnet, encoder: pointnet2, pretrained: false, classifier_variant: false}
     gpnet_deco: {method: gpnet, encoder: deco, pretrained: true, classifier_variant: false}
   n_points: 1024
-  # The thesis: Adam 1e-4, 400-500 epochs of all shapes (the `paper` scale).  On a CPU we
-  # train ~1000 views (both methods alike: ~0.19 s per L2G-DeCo step, ~0.43 s per GPNet
-  # step here), with a 10x learning rate to get somewhere in that budget.
-  epochs: 10
-  views_per_epoch: 96
+  # The thesis: Adam 1e-4, 400-500 epochs of all shapes, lr halved every 100 (the `paper`
+  # scale).  Measured step cost here (python benchmarks/training.py --data <bench>;
+  # 1024 points, 2 threads): L2G-DeCo ~0.23-0.26 s (faithful w_avg convs and heads),
+  # GPNet ~0.50 s at 2000 proposals (0.42 s at 1000, 0.60 s at 4000).  12 x 100 = 1200
+  # steps: ~5 min (L2G) / ~10 min (GPNet) of steps, plus ~3 s / ~6 s of validation per
+  # epoch: ~33 min for the four runs.  A 10x learning rate halved every 3 epochs (the
+  # last fifth runs at 1/8 of it, so the curves level off); the sampler temperature on
+  # its own clock (temperature_lr, never halved): sigma reaches its floor (0.01) after
+  # ~300-600 steps, well before the last fifth (the original: epoch ~60 of 500).
+  epochs: 12
+  views_per_epoch: 100
   lr: 0.001
   weight_decay: 0.0001
-  lr_halve_every: 4
+  lr_halve_every: 3
   val_objects: 16
   val_views: 2
   cls_grasps: 1000
   cls_positive_ratio: 0.3
   threads: 2
+  device: auto          # cuda when available, else cpu; the same code runs on both
+  temperature_lr: 0.003 # the sampler temperature's own Adam rate (its own clock, see above)
 
 l2g:
   n_samples: 500
@@ -71,7 +84,9 @@ gpnet:
   grid_pitch: 0.022
   gate: 0.075
   positive_radius: 0.038
-  max_proposals_train: 2048   # proposals per training step (CPU profile; paper: 4096)
+  # proposals per step: GPNet's 4000 (1000 successful, 1000 failed, 2000 negatives)
+  # halved for the CPU, same proportions (the `paper` scale: 4000)
+  max_proposals_train: 2000
   w_angle: 0.01
 
 evaluate:
@@ -89,8 +104,8 @@ scales:
     gpnet: {max_proposals_train: 256}
     evaluate: {views: 2, n_points: 256, figure_objects: 2}
   paper:
-    prepare: {pairs_per_object: 1000, train_views: 100, test_views: 5, n_pretrain_shapes: 1000}
+    prepare: {pairs_per_object: 7500, train_views: 100, test_views: 5, n_pretrain_shapes: 1000}
     pretrain: {n_points: 2048, epochs: 100, batch_size: 32, deco_dynamic_graph: true}
-    train: {n_points: 4096, epochs: 400, views_per_epoch: 195, lr: 0.0001, lr_halve_every: 100, val_views: 5}
-    gpnet: {max_proposals_train: 4096}
+    train: {n_points: 4096, epochs: 400, views_per_epoch: 195, lr: 0.0001, lr_halve_every: 100, val_views: 5, temperature_lr: 0.0001}
+    gpnet: {max_proposals_train: 4000}
     evaluate: {n_points: 4096}

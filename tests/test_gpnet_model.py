@@ -86,7 +86,8 @@ def test_training_targets_follow_the_gpnet_scheme():
     centres = batch["gt_centers"].numpy().astype(np.float64)
     d1 = np.linalg.norm(a1[:, None] - pts[None], axis=-1)
     d2 = np.linalg.norm(a2[:, None] - pts[None], axis=-1)
-    near = np.where((d1.min(1) <= d2.min(1))[:, None], d1, d2)
+    # views.visible_grasps: contact 0 when it is within 3.5 mm, else contact 1
+    near = np.where((d1.min(1) <= 0.0035)[:, None], d1, d2)
     contact_pt = near.argmin(1)
     visible = near.min(1) <= 0.0035
     assert visible.any() and t["prop_label"].sum() > 0 and (t["prop_label"] == 0).sum() > 0
@@ -95,15 +96,50 @@ def test_training_targets_follow_the_gpnet_scheme():
         assert mine.any()                                 # every training contact has a grasp
         close = np.linalg.norm(centres[mine] - anchors[a], axis=-1) < 0.038
         assert close.any() == bool(lab)
-        if not lab:
-            assert np.linalg.norm(pts[c] - anchors[a]) < 0.075
+    # the anchors: the cells in the box of the cloud and the contacts, then 50 cells outside it
+    box = np.concatenate([pts, a1, a2])
+    in_box = make_anchors(pts, box_points=box).numpy()
+    assert np.array_equal(anchors[:len(in_box)], in_box) and len(anchors) == len(in_box) + 50
+    lo, hi = box.min(0), box.max(0)
+    assert not ((anchors[len(in_box):] >= lo) & (anchors[len(in_box):] <= hi)).all(1).any()
+    # negatives pair contacts with any anchor, far ones and outside ones included (not gated)
+    neg = t["prop_label"] == 0
+    far = np.linalg.norm(pts[t["prop_contact"][neg]] - anchors[t["prop_anchor"][neg]], axis=-1)
+    assert (far > 0.075).any() and (t["prop_anchor"][neg] >= len(in_box)).any()
     # offsets point from the anchor to a successful centre on that contact
     ok = batch["gt_labels"].numpy() > 0.5
     target = anchors[t["reg_anchor"]] + 0.038 * t["reg_offset"]
     for c, x in zip(t["reg_contact"], target):
         mine = visible & ok & (contact_pt == c)
         assert np.linalg.norm(centres[mine] - x, axis=-1).min() < 1e-5
+    # angle targets: the pitch cosines of every successful grasp on that contact with that centre
+    cos = g.grasp_to_contacts(centres, batch["gt_quats"].numpy(), batch["gt_widths"].numpy())[2]
+    for r, (c, x) in enumerate(zip(t["reg_contact"], target)):
+        mine = visible & ok & (contact_pt == c) & (np.linalg.norm(centres - x, axis=-1) < 1e-5)
+        np.testing.assert_allclose(np.sort(t["ang_cos"][t["ang_row"] == r]), np.sort(cos[mine]),
+                                   atol=1e-6)
     assert 0.3 * 0.9 < t["cls_label"].mean() < 0.3 * 1.1
+
+
+def test_proposal_sample_is_one_quarter_successful_one_quarter_failed_half_negative():
+    pts, batch = cylinder_view()
+    model = GPNet(**dict(SMALL, max_proposals_train=400))
+    t = model._targets(pts, batch)
+    assert len(t["prop_label"]) == 400 and t["prop_label"].sum() == 200
+    assert len(t["reg_contact"]) == 100          # the successful quarter is regressed
+
+
+def test_multi_angle_loss_on_a_hand_computed_case():
+    model = GPNet(**SMALL, angle_eps=0.1)
+    pred = torch.tensor([0.5, -0.2])
+    row = torch.tensor([0, 0, 0, 1])
+    target = torch.tensor([0.2, 0.6, 0.9, -0.2])
+    # row 0: d = 0.09, 0.01, 0.16 (M = 3): (1 - 0.1 * 4/3) * 0.01 + 0.1/3 * 0.26
+    # row 1: d = 0 (M = 1)
+    want = ((1 - 0.1 * 4 / 3) * 0.01 + 0.1 / 3 * 0.26 + 0.0) / 2
+    got = model._angle_loss(pred, row, target)
+    assert got.item() == pytest.approx(want, rel=1e-6)
+    assert got.item() != pytest.approx(((0.26 + 0.0) / 2), rel=1e-3)     # not a plain sum
 
 
 # --------------------------------------------------------------------------- NMS
@@ -200,6 +236,11 @@ def test_predict_outputs_are_valid():
     np.fill_diagonal(clash, False)
     assert not clash.any()
     assert len(model.predict(torch.tensor(pts), top_k=2)["scores"]) == min(2, n)
+    # nms=False: every grasp that passed the gates, by score; NMS of those gives the default
+    raw = model.predict(pts, nms=False)
+    assert len(raw["scores"]) == out["n_before_nms"] > n and (np.diff(raw["scores"]) <= 0).all()
+    kept = grasp_nms(raw["centers"], raw["quaternions"], raw["scores"])
+    np.testing.assert_array_equal(raw["centers"][kept], out["centers"])
     # untrained, a closed gate gives an empty but well-formed answer
     with torch.no_grad():
         model.prop_head[-1][-1].bias.fill_(-20.0)
@@ -226,7 +267,7 @@ def test_checkpoint_round_trip(tmp_path):
     assert np.array_equal(a["centers"], b["centers"]) and np.array_equal(a["scores"], b["scores"])
     assert [p.name for p in path.parent.iterdir()] == ["gpnet.pt"]        # no temp file left
 
-    with pytest.raises(ValueError, match="no checkpoint"):
+    with pytest.raises(ValueError, match="not found"):
         load_checkpoint(tmp_path / "missing.pt")
     torch.save({"kind": "l2g", "config": {}, "state_dict": {}}, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="l2g"):
@@ -234,7 +275,7 @@ def test_checkpoint_round_trip(tmp_path):
     bad = torch.load(path, weights_only=True)
     bad["config"]["local_k"] = 8                                          # other weight shapes
     torch.save(bad, tmp_path / "bad.pt")
-    with pytest.raises(ValueError, match="incompatible"):
+    with pytest.raises(ValueError, match="weights do not match"):
         load_checkpoint(tmp_path / "bad.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError):

@@ -9,9 +9,9 @@ import torch
 
 from l2g import geometry
 from l2g.models import l2g as l2g_mod
-from l2g.models.l2g import (L2G, NORMALIZER, contacts_to_grasp_torch, load_checkpoint,
-                            quat_loss_torch, save_checkpoint, simplification_loss,
-                            soft_projection)
+from l2g.models.l2g import (L2G, contacts_to_grasp_torch, load_checkpoint, match_targets,
+                            quat_loss_torch, sampler_targets, save_checkpoint,
+                            simplification_loss, soft_projection)
 
 SMALL = dict(encoder="pointnet", n_samples=32, neighbourhood=16)
 
@@ -67,15 +67,17 @@ def confident_model(seed: int = 0, **kw) -> L2G:
     model = small_model(seed, **kw)
     with torch.no_grad():
         model.cls_head[-1].bias.fill_(8.0)
-        model.reg_c2.weight.mul_(0.01)
-        model.reg_c2.bias.copy_(torch.tensor([0.0, 0.0, 0.3]))   # ~ (0, 0, 6.6 cm)
+        model.reg_c2[-1].weight.mul_(0.01)
+        model.reg_c2[-1].bias.copy_(torch.tensor([0.0, 0.0, 0.3]))   # ~ (0, 0, 6.6 cm)
     return model
 
 
 # --------------------------------------------------------------------------- geometry pieces
-def test_normalizer_matches_views():
-    views = pytest.importorskip("l2g.data.views")
-    np.testing.assert_allclose(NORMALIZER, views.NORMALIZER)
+def test_normalizer_is_defined_once():
+    from l2g.data import views
+    from l2g.models import gpnet
+    assert l2g_mod.NORMALIZER is views.NORMALIZER and gpnet.NORMALIZER is views.NORMALIZER
+    np.testing.assert_array_equal(small_model().normalizer.numpy(), np.float32(views.NORMALIZER))
 
 
 def test_soft_projection_limits():
@@ -153,6 +155,105 @@ def test_simplification_loss():
     assert math.isclose(simplification_loss(b, a, gamma=2.0).item(), 1.0)
 
 
+def test_neighbourhood_conv_is_the_conv2d_and_pads_small_clouds():
+    torch.manual_seed(0)
+    pool = l2g_mod.NeighbourhoodConv(5, 8)
+    nbr = torch.randn(1, 7, 5, 8)                                       # (1, C, K, 128)
+    ref = torch.relu(pool.conv(nbr.permute(0, 3, 1, 2)))[..., 0].permute(0, 2, 1)
+    torch.testing.assert_close(pool(nbr), ref)
+    # each output channel mixes every input channel of every rank (not one weight per rank)
+    assert pool.conv.weight.shape == (8, 8, 1, 5)
+    short = pool(nbr[:, :, :3])                                         # 3 < K neighbours
+    padded = torch.cat([nbr[:, :, :3], nbr[:, :, 2:3].expand(-1, -1, 2, -1)], dim=2)
+    torch.testing.assert_close(short, pool(padded))
+
+
+def test_heads_follow_the_original_layers():
+    model = small_model()
+    assert [m.out_features for m in model.reg_shared if isinstance(m, torch.nn.Linear)] == [128]
+    assert [m.out_features for m in model.reg_c2 if isinstance(m, torch.nn.Linear)] == [256, 3]
+    assert [m.out_features for m in model.reg_cos if isinstance(m, torch.nn.Linear)] == [256, 1]
+    mlp = model.cls_grasp_mlp
+    assert [m.out_features for m in mlp if isinstance(m, torch.nn.Linear)] == [64, 128]
+    assert isinstance(mlp[-1], torch.nn.ReLU)                         # ReLU at its output
+
+
+def test_sampler_targets_are_cloud_points_near_either_end():
+    points = torch.tensor([[0.0, 0, 0], [0.003, 0, 0], [0.05, 0, 0], [0.1, 0, 0], [0.2, 0, 0]])
+    contacts = torch.tensor([[[0.001, 0, 0], [0.051, 0, 0]],           # both ends near points
+                             [[0.001, 0, 0], [0.3, 0, 0]]])            # same c1, far c2
+    got = sampler_targets(points, contacts)
+    torch.testing.assert_close(got, points[[0, 1, 2]])                # unique, within 3.5 mm
+    # no point within 3.5 mm: the nearest point of each first contact
+    far = torch.tensor([[[0.09, 0, 0], [0.5, 0, 0]]])
+    torch.testing.assert_close(sampler_targets(points, far), points[[3]])
+
+
+def test_matching_takes_the_grasp_of_the_nearest_end_and_breaks_pitch_ties_at_random():
+    contacts = torch.tensor([[[0.0, 0, 0], [0.05, 0, 0]],              # grasp 0
+                             [[0.0, 0.1, 0], [0.05, 0.1, 0]],          # grasp 1
+                             [[0.0, 0.1, 0], [0.05, 0.1, 0]]])         # grasp 2: pitch of 1
+    c1 = torch.tensor([[0.049, 0.0, 0], [0.001, 0.1, 0], [0.06, 0.11, 0]])
+    seen = set()
+    for seed in range(40):
+        pair = match_targets(c1, contacts, torch.Generator().manual_seed(seed)).tolist()
+        assert pair[0] == 0 and pair[1] in (1, 2) and pair[2] in (1, 2)
+        seen.add(pair[1])
+    assert seen == {1, 2}                                              # ties: both pitches
+
+
+def _pinned_model():
+    """A model whose contacts and regression are set by hand (4-point cloud, M = 2)."""
+    torch.manual_seed(0)
+    model = L2G(encoder="pointnet", n_samples=2, project_k=1, neighbourhood=4)
+    norm = torch.tensor(l2g_mod.NORMALIZER, dtype=torch.float32)
+    gen = torch.tensor([[0.0, 0.0, 0.02], [0.05, 0.08, 0.02]]) / norm    # -> cloud points 0, 3
+    c2 = torch.tensor([0.04, 0.02, 0.03]) / norm
+    with torch.no_grad():
+        model.sampler[-1].weight.zero_()
+        model.sampler[-1].bias.copy_(gen.reshape(-1))
+        model.reg_c2[-1].weight.zero_()
+        model.reg_c2[-1].bias.copy_(torch.atanh(c2))
+        model.reg_cos[-1].weight.zero_()
+        model.reg_cos[-1].bias.fill_(math.atanh(0.3))
+    return model, c2 * norm
+
+
+def test_centre_and_rotation_losses_on_a_hand_computed_case():
+    cloud = np.array([[0.0, 0, 0.02], [0.05, 0, 0.02], [0.0, 0.08, 0.02], [0.05, 0.08, 0.02]])
+    # grasp 0: (p2, p3) cos 0.5; grasps 1, 2: (p0, p1) at two pitches (a tie)
+    contacts = np.array([[cloud[2], cloud[3]], [cloud[0], cloud[1]], [cloud[0], cloud[1]]])
+    cos = np.array([0.5, 1.0, -0.2])
+    centres, quats, _ = geometry.contacts_to_grasp(contacts[:, 0], contacts[:, 1], cos)
+    t = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
+    batch = {"points": t(cloud), "pos_contacts": t(contacts), "pos_cos": t(cos),
+             "pos_centers": t(centres), "pos_quats": t(quats)}
+    model, c2 = _pinned_model()
+    # what the model predicts: c1 = p0 and p3, c2 and cos as set by hand
+    c1 = cloud[[0, 3]]
+    p_centres, p_quats, _ = geometry.contacts_to_grasp(c1, np.repeat(c2.double().numpy()[None], 2, 0),
+                                                        np.full(2, 0.3))
+    norm = np.asarray(l2g_mod.NORMALIZER)
+
+    def expected(targets):          # p0 -> grasp 1 or 2 (its contact), p3 -> grasp 0 (its c2 end)
+        l_centre = np.linalg.norm((p_centres - centres[targets]) / norm, axis=1).mean()
+        flip = np.array([geometry.quat_multiply(q, [0, 0, 0, 1]) for q in quats[targets]])
+        dot = np.maximum(np.abs((p_quats * quats[targets]).sum(1)), np.abs((p_quats * flip).sum(1)))
+        return l_centre, np.arccos(np.clip(dot, 0, 1)).mean()
+
+    cases = {k: expected(v) for k, v in {1: [1, 0], 2: [2, 0]}.items()}
+    assert abs(cases[1][1] - cases[2][1]) > 0.05                       # the tie matters
+    seen = set()
+    for seed in range(12):
+        torch.manual_seed(seed)
+        out = model.loss(batch)
+        got = (out["centre"].item(), out["quat"].item())
+        match = [k for k, v in cases.items() if np.allclose(got, v, atol=2e-4)]
+        assert len(match) == 1, (got, cases)
+        seen.add(match[0])
+    assert seen == {1, 2}
+
+
 # --------------------------------------------------------------------------- training
 EXPECTED_KEYS = {"total", "simplification", "projection", "centre", "quat", "bce",
                  "sigma", "cls_accuracy", "cls_recall"}
@@ -198,8 +299,8 @@ def test_grasp_loss_gradient_reaches_sampler(batch):
     assert model.sampler[0].weight.grad.abs().sum() > 0
     assert model.sampler[-1].weight.grad.abs().sum() > 0
     assert model.temperature.grad is not None and model.temperature.grad.abs() > 0
-    assert model.reg_c2.weight.grad.abs().sum() > 0
-    assert model.reg_pool.logits.grad.abs().sum() > 0
+    assert model.reg_c2[-1].weight.grad.abs().sum() > 0
+    assert model.reg_pool.conv.weight.grad.abs().sum() > 0
     # the grasp loss does not touch the classifier
     assert model.cls_head[0].weight.grad is None
 
@@ -319,11 +420,11 @@ def test_bad_checkpoints(tmp_path):
         load_checkpoint(junk)
     other = tmp_path / "gpnet.pt"
     torch.save({"kind": "gpnet", "config": {}, "state_dict": {}}, other)
-    with pytest.raises(ValueError, match="not an L2G checkpoint"):
+    with pytest.raises(ValueError, match="not a l2g checkpoint"):
         load_checkpoint(other)
     plain = tmp_path / "plain.pt"
     torch.save({"a": torch.zeros(2)}, plain)
-    with pytest.raises(ValueError, match="not an L2G checkpoint"):
+    with pytest.raises(ValueError, match="not an l2g checkpoint"):
         load_checkpoint(plain)
 
     good = save_checkpoint(small_model(), tmp_path / "good.pt")
@@ -338,7 +439,7 @@ def test_bad_checkpoints(tmp_path):
         load_checkpoint(bad)
     payload["config"]["no_such_option"] = 1
     torch.save(payload, bad)
-    with pytest.raises(ValueError, match="invalid L2G config"):
+    with pytest.raises(ValueError, match="invalid l2g config"):
         load_checkpoint(bad)
     with pytest.raises(ValueError, match="expects an L2G model"):
         save_checkpoint(torch.nn.Linear(2, 2), tmp_path / "x.pt")

@@ -86,3 +86,69 @@ def test_non_finite_loss_stops_training(tiny_data, tmp_path):
     with pytest.raises(FloatingPointError, match="non-finite"):
         train(model, "l2g", ds, None, epochs=1, views_per_epoch=2, lr=1e-3, weight_decay=0.0,
               lr_halve_every=1, seed=0, checkpoint=tmp_path / "n.pt", progress=False)
+
+
+def _gpnet():
+    from l2g.models.gpnet import GPNet
+    torch.manual_seed(0)
+    return GPNet(encoder="pointnet", local_k=8, max_proposals_train=64, cls_grasps=32,
+                 chunk_size=256, head_width=0.25, seed=3)
+
+
+def test_gpnet_resume_equals_an_uninterrupted_run(tiny_data, tmp_path, monkeypatch):
+    """GPNet draws its targets from its own generator: the resume state carries it."""
+    ds = ViewDataset(tiny_data, tiny_data.train_shapes, n_points=128, cls_grasps=32, progress=False)
+    kw = dict(views_per_epoch=2, lr=1e-3, weight_decay=0.0, lr_halve_every=2, seed=0, progress=False)
+    straight = train(_gpnet(), "gpnet", ds, None, epochs=3, checkpoint=tmp_path / "a.pt", **kw)
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_two(history):
+        if len(history) == 2:
+            raise Stop
+    with pytest.raises(Stop):
+        train(_gpnet(), "gpnet", ds, None, epochs=3, checkpoint=tmp_path / "b.pt",
+              on_epoch=stop_after_two, **kw)
+    resumed = train(_gpnet(), "gpnet", ds, None, epochs=3, checkpoint=tmp_path / "b.pt", **kw)
+    for col in ("train_total", "train_proposal", "train_grasp", "train_offset"):
+        np.testing.assert_allclose(straight[col], resumed[col], rtol=1e-5)
+    from l2g.models.gpnet import GPNet, load_checkpoint
+    a, _ = load_checkpoint(tmp_path / "a.pt")
+    b, _ = load_checkpoint(tmp_path / "b.pt")
+    for (k, v), (_, w) in zip(a.state_dict().items(), b.state_dict().items()):
+        assert torch.allclose(v, w, atol=1e-6), k
+    # the generator matters: resuming with a fresh one gives another run
+    with pytest.raises(Stop):
+        train(_gpnet(), "gpnet", ds, None, epochs=3, checkpoint=tmp_path / "c.pt",
+              on_epoch=stop_after_two, **kw)
+    monkeypatch.setattr(GPNet, "set_rng_state", lambda self, state: None)
+    fresh = train(_gpnet(), "gpnet", ds, None, epochs=3, checkpoint=tmp_path / "c.pt", **kw)
+    assert not np.allclose(straight["train_total"], fresh["train_total"], rtol=1e-5)
+
+
+def test_temperature_has_its_own_clock(tiny_data, tmp_path):
+    ds = ViewDataset(tiny_data, tiny_data.train_shapes, n_points=128, cls_grasps=32, progress=False)
+    kw = dict(views_per_epoch=3, weight_decay=0.0, lr_halve_every=1, seed=0, progress=False)
+    fast = _model()
+    train(fast, "l2g", ds, None, epochs=2, lr=1e-5, temperature_lr=5e-2,
+          checkpoint=tmp_path / "t.pt", **kw)
+    slow = _model()
+    train(slow, "l2g", ds, None, epochs=2, lr=1e-5, checkpoint=tmp_path / "s.pt", **kw)
+    # six Adam steps move t by about six times its rate
+    assert 1.0 - fast.temperature.item() > 0.15 and 1.0 - slow.temperature.item() < 1e-3
+
+
+def test_device_auto_and_the_convergence_summary():
+    from l2g.train import convergence, resolve_device
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    assert resolve_device("cpu").type == "cpu"
+    with pytest.raises(ValueError, match="auto, cpu or cuda"):
+        resolve_device("tpu")
+    import pandas as pd
+    epochs = np.arange(1, 21)
+    h = pd.DataFrame({"epoch": epochs, "train_bce": np.r_[np.linspace(0.7, 0.3, 15), [0.3] * 5],
+                      "train_cls_recall": np.linspace(0.2, 0.8, 20)})
+    c = convergence(h).set_index("curve")
+    assert abs(c.loc["train_bce", "change"]) < 1e-9                # flat over the last fifth
+    assert c.loc["train_cls_recall", "change"] == pytest.approx(0.6 / 19 * 3, rel=1e-6)

@@ -35,6 +35,8 @@ class Prepare:
     density: float | None   # kg/m^3 for object masses; null = GPNet's mass = 2 * volume
     workers: int            # simulation processes
     n_pretrain_shapes: int  # extra unlabelled shapes from pybullet_data for DeCo
+    objects: str            # train/test objects: "procedural" or GPNet-simulator's gpnet_data/ folder
+    shift_objects: str      # domain-shift objects: "procedural" or a folder of meshes (e.g. YCB)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,6 +66,8 @@ class Train:
     cls_grasps: int         # ground-truth grasps fed to the classifier per view
     cls_positive_ratio: float
     threads: int
+    device: str             # auto (cuda when available, else cpu), cpu or cuda
+    temperature_lr: float   # the sampler temperature's own Adam rate (never halved)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,12 +174,16 @@ def load_params(path: str | Path = "params.yaml", scale: str | None = None) -> P
     overrides_by_scale = raw["scales"] or {}
     _check_keys("scales.", overrides_by_scale, [s for s in SCALES if s != "default"], require_all=False)
     groups = {g: dict(raw[g] or {}) for g in _GROUPS}
+    # Every key, in a group or in a scale's override, is checked against the dataclass
+    # (never against the file's own keys, which may hold the typo).
+    fields = {g: [f.name for f in dataclasses.fields(_group_class(g))] for g in _GROUPS}
+    for g, values in groups.items():
+        _check_keys(f"{g}.", values, fields[g], require_all=False)
     for name, overrides in overrides_by_scale.items():
         overrides = overrides or {}
         _check_keys(f"scales.{name}.", overrides, list(_GROUPS), require_all=False)
         for g, values in overrides.items():
-            _check_keys(f"scales.{name}.{g}.", values or {}, list(groups[g]) or
-                        [f.name for f in dataclasses.fields(_group_class(g))], require_all=False)
+            _check_keys(f"scales.{name}.{g}.", values or {}, fields[g], require_all=False)
             if name == scale:
                 groups[g].update(values or {})
     seed = _check_type("seed", raw["seed"], int)
@@ -195,6 +203,8 @@ def _check_runs(train: Train) -> None:
             raise ConfigError(f"params.yaml: train.configurations.{name}.encoder must be one of {known_encoders}")
         if conf["pretrained"] and conf["encoder"] != "deco":
             raise ConfigError(f"params.yaml: train.configurations.{name}: only the deco encoder is pretrained")
+    if train.device not in ("auto", "cpu", "cuda"):
+        raise ConfigError(f"params.yaml: train.device must be auto, cpu or cuda, got {train.device!r}")
     lists = {"train.l2g_runs": (train.l2g_runs, "l2g"), "train.gpnet_runs": (train.gpnet_runs, "gpnet"),
 }
     for key, (runs, method) in lists.items():

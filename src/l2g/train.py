@@ -1,12 +1,18 @@
 """One training loop for every configuration (L2G and GPNet, any encoder).
 
 Adam with weight decay, the learning rate halved every ``lr_halve_every`` epochs, one
-view per step (the thesis trains with a batch of one shape).  After every epoch the
+view per step (the thesis trains with a batch of one shape).  L2G's sampler temperature
+``t`` has its own clock: its own Adam rate ``temperature_lr``, never halved, so that
+sigma = max(t^2, 0.01) reaches its floor early in a short run whatever the main
+schedule (the original reaches it by epoch ~60 of 500).  Runs on ``device`` (``auto``:
+CUDA when available, else the CPU).  A tqdm bar per epoch, one printed line per epoch
+with the losses, a summary line at the end (time, final figures).  After every epoch the
 whole state (model, optimizer, scheduler, history) is written atomically to a resume
 file, so an interrupted run continues where it stopped; the final checkpoint is
 written (atomically too) only when training ends, and the resume file is removed.
-Each epoch draws its views from a generator seeded by (seed, epoch), so a resumed run
-is the same run.
+Each epoch draws its views from a generator seeded by (seed, epoch), and a model's own
+target generator (GPNet's) is saved with the resume state, so a resumed run is the
+same run.
 """
 from __future__ import annotations
 
@@ -22,6 +28,7 @@ from tqdm.auto import tqdm
 
 from l2g.config import Params
 from l2g.data.dataset import ViewDataset
+from l2g.models import checkpoint as ckpt
 
 _METHOD_MODULES = {"l2g": "l2g.models.l2g", "gpnet": "l2g.models.gpnet"}
 
@@ -31,6 +38,17 @@ def method_module(method: str):
     if method not in _METHOD_MODULES:
         raise ValueError(f"unknown method {method!r} (known: {', '.join(_METHOD_MODULES)})")
     return importlib.import_module(_METHOD_MODULES[method])
+
+
+def resolve_device(device: str) -> torch.device:
+    """``auto`` -> cuda when available, else cpu; ``cpu`` / ``cuda`` as given (cuda must exist)."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device not in ("cpu", "cuda"):
+        raise ValueError(f"device must be auto, cpu or cuda, got {device!r}")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device cuda asked for, but torch sees no CUDA device")
+    return torch.device(device)
 
 
 def build_model(configuration: dict, params: Params, encoder_path: str | Path | None = None) -> torch.nn.Module:
@@ -63,10 +81,7 @@ def load_model(path: str | Path, map_location: str = "cpu"):
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: no such checkpoint")
-    try:
-        kind = torch.load(path, map_location=map_location, weights_only=True).get("kind")
-    except Exception as exc:  # a truncated or foreign file
-        raise ValueError(f"{path}: not a readable l2g checkpoint ({type(exc).__name__})") from None
+    kind = ckpt.read(path, map_location)["kind"]
     if kind not in _METHOD_MODULES:
         raise ValueError(f"{path}: not an l2g checkpoint (kind {kind!r})")
     return method_module(kind).load_checkpoint(path, map_location=map_location)
@@ -92,23 +107,52 @@ def validate(model, dataset: ViewDataset, seed: int) -> dict:
     return _mean_terms(rows)
 
 
+def _optimizer(model, lr: float, weight_decay: float, temperature_lr: float | None):
+    """Adam; L2G's temperature (if any) in a group of its own, without weight decay."""
+    temp = getattr(model, "temperature", None)
+    if temp is None or temperature_lr is None:
+        return torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay), 1
+    rest = [p for p in model.parameters() if p is not temp]
+    groups = [{"params": rest}, {"params": [temp], "lr": temperature_lr, "weight_decay": 0.0}]
+    return torch.optim.Adam(groups, lr=lr, weight_decay=weight_decay), 2
+
+
+def epoch_line(record: dict) -> str:
+    """One printed line per epoch: time, learning rate and the key losses (train, validation)."""
+    keys = ["total", "bce", "cls_recall", "sigma", "centre", "simplification",   # L2G
+            "proposal", "grasp", "offset", "angle", "grasp_accuracy"]           # GPNet
+    parts = [f"{k}={record[f'train_{k}']:.4g}" for k in keys if f"train_{k}" in record]
+    val = [f"val_{k}={record[f'val_{k}']:.4g}" for k in ("total", "bce", "cls_recall", "grasp")
+           if f"val_{k}" in record]
+    return (f"epoch {record['epoch']:>3}  {record['seconds']:5.1f} s  lr={record['lr']:.2g}  "
+            + "  ".join(parts + val))
+
+
 def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | None, *, epochs: int,
           views_per_epoch: int, lr: float, weight_decay: float, lr_halve_every: int, seed: int,
           checkpoint: str | Path, progress: bool = True, fingerprint: dict | None = None,
-          on_epoch: Callable[[pd.DataFrame], None] | None = None) -> pd.DataFrame:
+          on_epoch: Callable[[pd.DataFrame], None] | None = None,
+          temperature_lr: float | None = None, device: str | torch.device = "cpu") -> pd.DataFrame:
     """Train `model` and write its checkpoint; returns the per-epoch history.
 
     `fingerprint` (everything the run depends on) is stored with the resume state; a
     resume file with another fingerprint is discarded, so a changed run never continues
     an old one.  It also goes into the final checkpoint (e.g. the training point count).
+    `temperature_lr` gives L2G's temperature its own, never halved, rate (None: the
+    main rate and schedule).
     """
     fingerprint = dict(fingerprint or {}, epochs=epochs, views_per_epoch=views_per_epoch, lr=lr,
-                       weight_decay=weight_decay, lr_halve_every=lr_halve_every, seed=seed)
+                       weight_decay=weight_decay, lr_halve_every=lr_halve_every, seed=seed,
+                       temperature_lr=temperature_lr)
+    device = resolve_device(device) if isinstance(device, str) else device
+    model.to(device)
     checkpoint = Path(checkpoint)
     resume = checkpoint.with_name(checkpoint.name + ".resume")
     module = method_module(method)
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay)
-    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=max(lr_halve_every, 1), gamma=0.5)
+    optimizer, n_groups = _optimizer(model, lr, weight_decay, temperature_lr)
+    halve = max(lr_halve_every, 1)
+    schedules = [lambda e: 0.5 ** (e // halve), lambda e: 1.0][:n_groups]
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, schedules)
     history: list[dict] = []
     start = 0
     if resume.is_file():
@@ -119,12 +163,15 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
             model.load_state_dict(saved.state_dict())
             optimizer.load_state_dict(extra["optimizer"])
             scheduler.load_state_dict(extra["scheduler"])
+            if extra.get("rng_state") is not None:
+                model.set_rng_state(extra["rng_state"])
             history, start = extra["history"], extra["epoch"]
             print(f"resuming {checkpoint.name} after epoch {start}")
         except (ValueError, KeyError, RuntimeError) as exc:
             print(f"ignoring unusable resume file {resume} ({exc}); starting afresh")
             history, start = [], 0
     model.train()
+    t_run = time.perf_counter()
     for epoch in range(start, epochs):
         rng = np.random.default_rng([seed, epoch])
         torch.manual_seed(seed * 100003 + epoch)
@@ -148,15 +195,54 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
             record.update({f"val_{k}": v for k, v in validate(model, val_set, seed).items()})
         scheduler.step()
         history.append(record)
+        if progress:
+            tqdm.write(epoch_line(record))
+        get_rng = getattr(model, "get_rng_state", None)
         module.save_checkpoint(model, resume, extra={
             "epoch": epoch + 1, "history": history, "optimizer": optimizer.state_dict(),
-            "scheduler": scheduler.state_dict(), "fingerprint": fingerprint})
+            "scheduler": scheduler.state_dict(), "fingerprint": fingerprint,
+            "rng_state": get_rng() if get_rng else None})
         if on_epoch is not None:
             on_epoch(pd.DataFrame(history))
+    model.to("cpu")
     module.save_checkpoint(model, checkpoint, extra={"epoch": epochs, "history": history, "method": method,
                                                      "fingerprint": fingerprint})
     resume.unlink(missing_ok=True)
-    return pd.DataFrame(history)
+    frame = pd.DataFrame(history)
+    if progress and len(frame):
+        print(summary_line(frame, time.perf_counter() - t_run))
+    return frame
+
+
+def convergence(history: pd.DataFrame, columns=("train_bce", "train_cls_recall", "train_grasp",
+                                                "train_proposal")) -> pd.DataFrame:
+    """Change of each logged curve over the last fifth of training (flat = converged).
+
+    One row per column present: its mean over the last fifth, the change between the
+    first and the last epoch of that fifth (least-squares slope x span) and that change
+    relative to the mean.
+    """
+    n = len(history)
+    tail = history.iloc[n - max(2, n // 5):] if n >= 2 else history
+    rows = []
+    for col in columns:
+        if col not in tail or tail[col].isna().all():
+            continue
+        y = tail[col].to_numpy(float)
+        x = tail["epoch"].to_numpy(float)
+        slope = np.polyfit(x, y, 1)[0] if len(y) > 1 else 0.0
+        change = slope * (x[-1] - x[0])
+        rows.append({"curve": col, "mean": float(np.mean(y)), "change": float(change),
+                     "relative_change": float(change / abs(np.mean(y))) if np.mean(y) else np.nan})
+    return pd.DataFrame(rows)
+
+
+def summary_line(history: pd.DataFrame, seconds: float) -> str:
+    last = history.iloc[-1]
+    keys = [k for k in ("train_sigma", "train_bce", "train_cls_recall", "val_cls_recall",
+                        "train_grasp", "train_grasp_accuracy", "val_grasp") if k in history]
+    figures = "  ".join(f"{k}={last[k]:.4g}" for k in keys)
+    return f"trained {len(history)} epochs in {seconds / 60:.1f} min  final: {figures}"
 
 
 def split_validation(train_shapes: list[str], n_val: int, seed: int) -> tuple[list[str], list[str]]:
@@ -190,7 +276,8 @@ def run_configuration(params: Params, run: str, data_root: str | Path, encoder_p
     history = train(model, configuration["method"], train_set, val_set, epochs=t.epochs,
                     views_per_epoch=t.views_per_epoch, lr=t.lr, weight_decay=t.weight_decay,
                     lr_halve_every=t.lr_halve_every, seed=params.seed, checkpoint=checkpoint,
-                    progress=progress, on_epoch=on_epoch, fingerprint={
+                    progress=progress, on_epoch=on_epoch, temperature_lr=t.temperature_lr,
+                    device=t.device, fingerprint={
                         "run": run, "configuration": configuration, "n_points": t.n_points,
                         "cls_grasps": t.cls_grasps, "cls_positive_ratio": t.cls_positive_ratio,
                         "model": dict(getattr(model, "config", {})), "train_shapes": train_shapes})

@@ -3,8 +3,9 @@
 A :class:`ViewDataset` reads a GPNet-layout folder once (clouds of every view, the
 annotations of every shape), keeps them in memory, and builds each example on demand
 with a seeded generator: the view's cloud subsampled to ``n_points``, its visible
-positive grasps (the visible contact first) for the sampler and regressor, 1000
-visible grasps at 3 : 7 for the classifier, and all of the shape's grasps for GPNet.
+positive grasps (the visible contact first; both orientations (c1, c2) and (c2, c1)
+when both contacts are visible, as the original L2G) for the sampler and regressor,
+1000 visible grasps at 3 : 7 for the classifier, and all of the shape's grasps for GPNet.
 """
 from __future__ import annotations
 
@@ -23,8 +24,8 @@ class _View:
     shape: str
     view: int
     cloud: np.ndarray          # (P, 3) world frame
-    visible: np.ndarray        # (K,) indices into the shape's grasps
-    swap: np.ndarray           # (K,) True where contact 1 is the visible one
+    visible: np.ndarray        # (K,) indices into the shape's grasps (a grasp twice when both ends show)
+    swap: np.ndarray           # (K,) True where contact 1 plays c1
 
 
 def _draw(rng: np.random.Generator, pool: np.ndarray, n: int) -> np.ndarray:
@@ -53,7 +54,9 @@ class ViewDataset:
                 cloud = data.cloud(shape, v)
                 if len(cloud) < 16:
                     continue
-                idx, swap = visible_grasps(cloud, g["contacts"])
+                idx, swap, both, _ = visible_grasps(cloud, g["contacts"], details=True)
+                # Both contacts visible: the grasp is an example in either orientation.
+                idx, swap = np.concatenate([idx, idx[both]]), np.concatenate([swap, ~swap[both]])
                 # The sampler needs targets: skip views with no visible positive grasp.
                 if g["success"][idx].any():
                     self.views.append(_View(shape, v, cloud, idx, swap))
@@ -68,8 +71,8 @@ class ViewDataset:
         g = self.grasps[view.shape]
         contacts = g["contacts"][view.visible].copy()
         contacts[view.swap] = contacts[view.swap][:, ::-1]
-        success = g["success"][view.visible]
         # Swapping c1 and c2 keeps the grasp; its pitch cosine is unchanged (canonical axis).
+        success = g["success"][view.visible]
         cos = g["cos"][view.visible]
         pos = np.flatnonzero(success)
         neg = np.flatnonzero(~success)

@@ -37,34 +37,40 @@ Heads (no BatchNorm)
 
 Training targets (GPNet's ``getContactCenter`` / ``getProposals``)
     The annotated grasps of the shape (at most ``max_gt_grasps``, half positive, half
-    negative when there are more, as GPNet's loader) whose contact lies within
-    ``contact_threshold`` (3.5 mm) of a view point are visible; that point is their
-    contact.  Training contacts are the points that are the contact of a visible grasp.
-    A proposal (contact, anchor) is *positive* when the anchor lies within
+    negative when there are more, as GPNet's loader) with a contact within
+    ``contact_threshold`` (3.5 mm) of a view point are visible
+    (:func:`l2g.data.views.visible_grasps`, the project's one visibility test, in place
+    of GPNet's own KD-tree); the point nearest to that contact is their contact.
+    Training contacts are the points that are the contact of a visible grasp.  A
+    proposal (contact, anchor) is *positive* when the anchor lies within
     ``positive_radius`` (0.038 m = pitch * sqrt 3) of the centre of an annotated grasp
     on that contact, successful or not (GPNet's proposal stage recognises antipodal
-    candidates; ``proposal_label="success"`` counts only successful ones).
-    Negatives are the other pairs of training contacts and anchors within the gate
-    (GPNet samples from all pairs, far ones included; deviation).  Each step samples
-    ``max_proposals_train`` proposals: half positive (of which ``grasp_positive_fraction``
-    with a successful grasp), half negative, with replacement when short (as GPNet's
-    ``selectProposal``).  The offset and pitch are regressed on the positives with a
-    successful grasp: target = the nearest successful centre, and GPNet's multi-angle
-    loss over the pitch cosines of all successful grasps with that centre.  The grasp
-    classifier is trained on ground-truth grasps (``cls_*`` of the batch, 1000 at 3:7,
-    as GPNet; drawn from the visible annotated grasps when the batch has none).
+    candidates; ``proposal_label="success"`` counts only successful ones).  Negatives
+    are all other pairs of a training contact and an anchor: the anchors in the
+    object's box plus ``outside_anchors`` (50) random grid cells outside it, as GPNet.
+    Each step samples ``max_proposals_train`` proposals (GPNet: 4000 = 1000 with a
+    successful grasp, 1000 with a failed one, 2000 negatives; ``params.yaml`` may scale
+    the count, keeping the proportions): half positive (of which
+    ``grasp_positive_fraction`` with a successful grasp), half negative, with
+    replacement when short (as GPNet's ``selectProposal``).  The draws come from the
+    model's own generator; the training loop saves its state with the resume state
+    (:meth:`GPNet.get_rng_state`), so a resumed run is the same run.  The offset and
+    pitch are regressed on the positives with a successful grasp: target = the nearest
+    successful centre, and GPNet's multi-angle loss over the pitch cosines of all
+    successful grasps with that centre.  The grasp classifier is trained on
+    ground-truth grasps (``cls_*`` of the batch, 1000 at 3:7, as GPNet; drawn from the
+    visible annotated grasps when the batch has none).
 
 Loss = BCE(proposal) + BCE(grasp) + w_angle * angle + offset, the offset term being the
 squared error summed over x, y, z (in units of ``positive_radius``), averaged.
 
 Test time: proposal score > ``score_threshold``, regression, width < ``max_width`` and
-centre z > 0, grasp score >= ``score_threshold``, sort, greedy NMS (:func:`grasp_nms`).
+centre z > 0, grasp score >= ``score_threshold``, sort, greedy NMS (:func:`grasp_nms`, a
+plain function, also applied to other methods' grasps; ``predict(nms=False)`` skips it).
 """
 from __future__ import annotations
 
 import math
-import os
-import pickle
 from pathlib import Path
 from typing import Any
 
@@ -74,18 +80,13 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from l2g import geometry
-from l2g.models import ops
+from l2g.data.views import NORMALIZER, visible_grasps
+from l2g.models import checkpoint, ops
 
-try:  # the single definition of the network's normalisation
-    from l2g.data.views import NORMALIZER as _NORMALIZER
-except ImportError:  # pragma: no cover - only while l2g.data.views is being written
-    _NORMALIZER = (0.11, 0.11, 0.22)
-
-NORMALIZER = tuple(float(v) for v in _NORMALIZER)
 CHECKPOINT_KIND = "gpnet"
 
 __all__ = ["GPNet", "grasp_nms", "make_anchors", "make_proposals", "save_checkpoint",
-           "load_checkpoint", "NORMALIZER"]
+           "load_checkpoint"]
 
 
 # --------------------------------------------------------------------------- geometry helpers
@@ -100,23 +101,32 @@ def make_anchors(points, grid_size: int = 10, grid_pitch: float = 0.022,
     box = pts if box_points is None else torch.as_tensor(box_points, dtype=torch.float32)
     if pts.ndim != 2 or pts.shape[-1] != 3 or box.ndim != 2 or box.shape[-1] != 3:
         raise ValueError("make_anchors: points must be (N, 3)")
-    half = grid_size * grid_pitch / 2
-    axis = (torch.arange(grid_size, dtype=torch.float64) + 0.5) * grid_pitch
-    gx, gy, gz = torch.meshgrid(axis - half, axis - half, axis, indexing="ij")
-    grid = torch.stack([gx, gy, gz], -1).reshape(-1, 3).to(torch.float32).to(pts.device)
+    grid = _grid(grid_size, grid_pitch).to(pts.device)
     if box.shape[0] == 0 or pts.shape[0] == 0:
         return grid[:0]
-    lo, hi = box.min(0).values, box.max(0).values
-    small = (hi - lo) < grid_pitch
-    lo = torch.where(small, lo - grid_pitch, lo)
-    hi = torch.where(small, hi + grid_pitch, hi)
-    inside = ((grid >= lo) & (grid <= hi)).all(1)
-    anchors = grid[inside]
+    anchors = grid[_in_box(grid, box, grid_pitch)]
     if anchors.shape[0] > max_anchors:
         d = _chunked_min_dist(anchors, pts)
         order = torch.sort(d, stable=True).indices[:max_anchors]
         anchors = anchors[torch.sort(order).values]
     return anchors
+
+
+def _grid(grid_size: int, grid_pitch: float) -> torch.Tensor:
+    """All (grid_size^3, 3) cell centres over [-s/2, s/2]^2 x [0, s], s = size * pitch."""
+    half = grid_size * grid_pitch / 2
+    axis = (torch.arange(grid_size, dtype=torch.float64) + 0.5) * grid_pitch
+    gx, gy, gz = torch.meshgrid(axis - half, axis - half, axis, indexing="ij")
+    return torch.stack([gx, gy, gz], -1).reshape(-1, 3).to(torch.float32)
+
+
+def _in_box(grid: torch.Tensor, box: torch.Tensor, grid_pitch: float) -> torch.Tensor:
+    """Cells inside the axis-aligned box of ``box``; a thin axis is widened by one pitch."""
+    lo, hi = box.min(0).values, box.max(0).values
+    small = (hi - lo) < grid_pitch
+    lo = torch.where(small, lo - grid_pitch, lo)
+    hi = torch.where(small, hi + grid_pitch, hi)
+    return ((grid >= lo) & (grid <= hi)).all(1)
 
 
 def _chunked_min_dist(queries: torch.Tensor, points: torch.Tensor, chunk: int = 2048
@@ -243,7 +253,8 @@ class GPNet(nn.Module):
                  gate: float = 0.075, positive_radius: float = 0.038,
                  contact_threshold: float = 0.0035, local_k: int = 100,
                  local_radius: float = 0.011, proposal_label: str = "candidate",
-                 max_proposals_train: int = 4096, grasp_positive_fraction: float = 0.5,
+                 max_proposals_train: int = 4000, grasp_positive_fraction: float = 0.5,
+                 outside_anchors: int = 50,
                  max_gt_grasps: int = 10000, cls_grasps: int = 1000,
                  cls_positive_fraction: float = 0.3, w_angle: float = 0.01,
                  angle_eps: float = 0.01, score_threshold: float = 0.5,
@@ -275,7 +286,8 @@ class GPNet(nn.Module):
         self.cos_head = _mlp(h1, h2, 1, last_relu=False)
         self.cls_head = nn.Sequential(_mlp(c, h1), _mlp(h1, h2, 1, last_relu=False))
         self._rng = np.random.default_rng(int(cfg["seed"]))
-        self.register_buffer("_normalizer", torch.tensor(NORMALIZER), persistent=False)
+        self.register_buffer("_normalizer", torch.tensor(NORMALIZER, dtype=torch.float32),
+                             persistent=False)
 
     # ------------------------------------------------------------------ config
     @staticmethod
@@ -436,10 +448,15 @@ class GPNet(nn.Module):
         dmin = torch.where(torch.isinf(dmin), torch.zeros_like(dmin), dmin)
         return ((1 - eps * (m + 1) / m) * dmin + eps / m * dsum).mean()
 
+    def get_rng_state(self) -> dict:
+        """State of the generator the training targets are drawn from (saved by a resume file)."""
+        return self._rng.bit_generator.state
+
+    def set_rng_state(self, state: dict) -> None:
+        self._rng.bit_generator.state = state
+
     def _targets(self, pts: np.ndarray, batch: dict) -> dict[str, np.ndarray]:
         """Sampled proposals, regression targets and classifier grasps (numpy)."""
-        from scipy.spatial import cKDTree
-
         cfg, rng = self.config, self._rng
         g_c = _np(batch["gt_centers"]).reshape(-1, 3)
         g_q = _np(batch["gt_quats"]).reshape(-1, 4)
@@ -458,21 +475,20 @@ class GPNet(nn.Module):
         box = np.concatenate([pts, a1, a2]) if len(g_c) else pts
         anchors = make_anchors(pts, cfg["grid_size"], cfg["grid_pitch"], cfg["max_anchors"],
                                box_points=box).numpy().astype(np.float64)
+        # GPNet adds random grid cells outside the object's box as extra negatives.
+        grid = _grid(cfg["grid_size"], cfg["grid_pitch"])
+        outside = grid[~_in_box(grid, torch.as_tensor(box, dtype=torch.float32),
+                                cfg["grid_pitch"])].numpy().astype(np.float64)
+        n_out = min(int(cfg["outside_anchors"]), len(outside))
+        anchors = np.concatenate([anchors, outside[np.sort(rng.choice(len(outside), n_out,
+                                                                       replace=False))]])
         n_anchor = len(anchors)
 
-        # visible grasps and their contact points
-        tree = cKDTree(pts)
-        if len(g_c):
-            d1, i1 = tree.query(a1)
-            d2, i2 = tree.query(a2)
-            first = d1 <= d2
-            vis = np.minimum(d1, d2) <= cfg["contact_threshold"]
-        else:
-            first = vis = np.zeros(0, bool)
-            i1 = i2 = np.zeros(0, int)
-        v_pt = np.where(first, i1, i2)[vis]
-        v_contact = np.where(first[:, None], a1, a2)[vis]
-        v_centre, v_cos, v_ok = g_c[vis], g_cos[vis], g_l[vis]
+        # visible grasps (l2g.data.views.visible_grasps) and their contact points
+        idx, swap, _, v_pt = visible_grasps(pts, np.stack([a1, a2], 1),
+                                            cfg["contact_threshold"], details=True)
+        v_contact = np.where(swap[:, None], a2[idx], a1[idx])
+        v_centre, v_cos, v_ok = g_c[idx], g_cos[idx], g_l[idx]
 
         out: dict[str, np.ndarray] = {"anchors": anchors}
         # positive (grasp, anchor) pairs -> proposals
@@ -486,10 +502,11 @@ class GPNet(nn.Module):
         else:
             pos_keys, pos_ok = ukeys, key_ok
 
-        # negatives: training contacts x anchors within the gate, not positive
+        # negatives: every pair of a training contact and an anchor (in the box or one of
+        # the outside cells) that is not positive, as GPNet
         contacts = np.unique(v_pt)
-        nc, na, _ = _pairs_within(pts[contacts], anchors, cfg["gate"])
-        nkeys = contacts[nc].astype(np.int64) * max(n_anchor, 1) + na
+        nkeys = (contacts[:, None].astype(np.int64) * max(n_anchor, 1)
+                 + np.arange(n_anchor)[None, :]).reshape(-1)
         nkeys = nkeys[~np.isin(nkeys, pos_keys)]
 
         m = int(cfg["max_proposals_train"])
@@ -552,12 +569,12 @@ class GPNet(nn.Module):
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
-    def predict(self, points_world, top_k: int | None = None, progress: bool = False
-                ) -> dict[str, Any]:
+    def predict(self, points_world, top_k: int | None = None, progress: bool = False,
+                nms: bool = True) -> dict[str, Any]:
         """Grasps for one view cloud (P, 3) in world metres; see CONTRACTS.md.
 
         Returns numpy ``centers, quaternions, widths, contacts, scores`` sorted by score
-        after the test-time filters and NMS, plus ``n_proposals`` (pairs within the gate)
+        after the test-time filters and NMS (:func:`grasp_nms`; ``nms=False`` skips it), plus ``n_proposals`` (pairs within the gate)
         and ``n_before_nms``.
         """
         cfg = self.config
@@ -571,11 +588,12 @@ class GPNet(nn.Module):
         was_training = self.training
         self.eval()
         try:
-            return self._predict(pts_in, top_k, progress)
+            return self._predict(pts_in, top_k, progress, nms)
         finally:
             self.train(was_training)
 
-    def _predict(self, pts_np: np.ndarray, top_k, progress: bool) -> dict[str, Any]:
+    def _predict(self, pts_np: np.ndarray, top_k, progress: bool, nms: bool = True
+                 ) -> dict[str, Any]:
         cfg, dev = self.config, self.device
         if len(pts_np) == 0:
             return _empty_result(0)
@@ -639,7 +657,8 @@ class GPNet(nn.Module):
         centres, quats, widths, score = centres[valid], quats[valid], widths[valid], score[valid]
         c1, c2 = c1[valid], c2[valid]
         n_before = len(score)
-        kept = grasp_nms(centres, quats, score, cfg["nms_dist"], cfg["nms_angle"])
+        kept = (grasp_nms(centres, quats, score, cfg["nms_dist"], cfg["nms_angle"]) if nms
+                else np.argsort(-score, kind="stable"))
         if top_k is not None:
             kept = kept[:int(top_k)]
         return {"centers": centres[kept], "quaternions": quats[kept], "widths": widths[kept],
@@ -694,51 +713,19 @@ def save_checkpoint(model: GPNet, path, extra: dict | None = None) -> Path:
     """Write ``{"kind": "gpnet", "config", "state_dict", "extra"}`` atomically."""
     if not isinstance(model, GPNet):
         raise ValueError(f"save_checkpoint: expected a GPNet, got {type(model).__name__}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"kind": CHECKPOINT_KIND, "config": dict(model.config),
-               "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-               "extra": extra}
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    return checkpoint.save(model, path, CHECKPOINT_KIND, extra)
 
 
 def load_checkpoint(path, encoder_module: nn.Module | None = None,
-                    map_location="cpu") -> tuple[GPNet, Any]:
+                    map_location="cpu") -> tuple[GPNet, dict]:
     """(model, extra) from :func:`save_checkpoint`; ValueError on a bad file.
 
     ``encoder_module`` replaces the encoder that ``config["encoder"]`` would build
     (its weights still come from the checkpoint).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"load_checkpoint: no checkpoint at {path}")
-    try:
-        try:
-            payload = torch.load(path, map_location=map_location, weights_only=True)
-        except pickle.UnpicklingError:      # extras with non-tensor objects: own files only
-            payload = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as exc:  # noqa: BLE001 - report any unreadable file the same way
-        raise ValueError(f"load_checkpoint: cannot read {path}: {exc}") from exc
-    if not isinstance(payload, dict) or "kind" not in payload:
-        raise ValueError(f"load_checkpoint: {path} is not an l2g checkpoint")
-    if payload["kind"] != CHECKPOINT_KIND:
-        raise ValueError(f"load_checkpoint: {path} holds a {payload['kind']!r} model, "
-                         f"not {CHECKPOINT_KIND!r}")
-    cfg = dict(payload.get("config") or {})
-    try:
-        model = GPNet(encoder_module=encoder_module, **cfg)
-        model.load_state_dict(payload["state_dict"])
-    except (KeyError, TypeError, RuntimeError, ValueError) as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ValueError(f"load_checkpoint: {path} is incompatible with GPNet: {msg}") from exc
-    return model, payload.get("extra")
+    return checkpoint.load(path, CHECKPOINT_KIND,
+                           lambda config: GPNet(encoder_module=encoder_module, **config),
+                           map_location)
 
 
 # --------------------------------------------------------------------------- small helpers

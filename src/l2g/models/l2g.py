@@ -8,22 +8,29 @@ Pipeline (DESIGN.md section 3), for one view cloud at a time:
    projects them onto the cloud: during training softly (a softmax over the k nearest
    input points, temperature ``sigma = max(t^2, 0.01)`` with ``t`` learned), at test
    time hard (nearest input point, duplicates removed).  These are the first contacts c1.
-3. For every contact, the features of its 100 nearest input points are averaged with
-   learned weights over the distance rank (one weight vector for the regressor, one
-   for the classifier).
-4. The regressor predicts the second contact c2 (absolute, normalised frame, tanh) and
-   the pitch cosine (tanh); the grasp follows from ``geometry.contacts_to_grasp``.
-5. The classifier scores a grasp from the c1 neighbourhood feature plus an MLP of
-   (c2, cos) -- or of (c1, c2, cos) in the ``classifier_variant`` (thesis Table 5.4).
+3. For every contact, the features of its 100 nearest input points (ranked by
+   distance) are aggregated by the original's ``w_avg``: a learned Conv2d
+   128 -> 128 with kernel 1 x 100 followed by ReLU (:class:`NeighbourhoodConv`), one
+   for the regressor, one for the classifier.
+4. The regressor (128 -> 128, then 128 -> 256 -> 3 for c2 and 128 -> 256 -> 1 for the
+   pitch cosine, both tanh) predicts the second contact c2 (absolute, normalised
+   frame) and the pitch cosine; the grasp follows from ``geometry.contacts_to_grasp``.
+5. The classifier scores a grasp from the c1 neighbourhood feature plus an MLP
+   (4 -> 64 -> 128, ReLU at its output) of (c2, cos) -- or of (c1, c2, cos) in the
+   ``classifier_variant`` (thesis Table 5.4) -- then 128 -> 512 -> 256 -> 1.
 
 Loss choices worth knowing (documented here, not in DESIGN.md):
 
-* Contacts are matched to ground truth in world metres (nearest positive contact,
-  either end of a pair).  The target grasp of a match is the matched pair's
-  ``pos_centers`` / ``pos_quats``: a grasp does not depend on the order of its
-  contacts (``contacts_to_grasp`` canonicalises the closing axis), so swapping the
-  pair so that the sampled point plays c1 only changes which end the regressor must
-  predict, not the target centre or orientation.
+* The sampler's targets (simplification loss) are the unique cloud points within
+  3.5 mm of either end of each visible positive grasp (:func:`sampler_targets`).
+* Contacts are matched to ground truth in world metres (:func:`match_targets`): the
+  target of a contact is the positive grasp with its nearest end (either end).  The
+  grasps are shuffled at every step (torch's generator, seeded per epoch by the
+  training loop, so a resumed run is the same run), so the pitches of one contact pair,
+  which share both ends, win the tie at random as in the original.  A grasp does not
+  depend on the order of its contacts (``contacts_to_grasp`` canonicalises the closing
+  axis), so matching the c2 end only changes which end the regressor must predict,
+  not the target centre or orientation.
 * ``L_centre`` is the mean Euclidean distance between predicted and target centres
   measured in the *normalised* frame (world metres divided by (0.11, 0.11, 0.22)),
   the frame the network works in; it is then of the same order as ``L_quat`` and the
@@ -37,7 +44,6 @@ Loss choices worth knowing (documented here, not in DESIGN.md):
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -47,12 +53,10 @@ from torch import nn
 from torch.nn import functional as F
 
 from l2g import geometry
-
-#: World (metres) -> network frame divisor; the same value as ``l2g.data.views.NORMALIZER``.
-NORMALIZER = (0.11, 0.11, 0.22)
+from l2g.data.views import NORMALIZER
+from l2g.models import checkpoint
 
 CHECKPOINT_KIND = "l2g"
-CHECKPOINT_VERSION = 1
 
 _EPS = 1e-9
 
@@ -183,18 +187,57 @@ def _mlp(sizes: list[int], last_act: bool = False) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-class RankWeightedPooling(nn.Module):
-    """Weighted sum of neighbour features with learned weights over the distance rank."""
+class NeighbourhoodConv(nn.Module):
+    """L2G's ``w_avg``: Conv2d(128, 128, kernel 1 x K) over the K distance-ranked neighbours + ReLU.
 
-    def __init__(self, n_neighbours: int):
+    Each output channel is a learned combination of every channel of every neighbour
+    rank.  Computed as one matrix product of the flattened (K * C) neighbourhood with
+    the kernel (the same numbers as the convolution).  Fewer than K neighbours (a cloud
+    smaller than K points) repeat the farthest one.
+    """
+
+    def __init__(self, n_neighbours: int, channels: int = 128):
         super().__init__()
-        self.logits = nn.Parameter(torch.zeros(n_neighbours))      # uniform at start
+        self.conv = nn.Conv2d(channels, channels, kernel_size=(1, n_neighbours))
 
     def forward(self, nbr_feats: torch.Tensor) -> torch.Tensor:
         """(..., K, C) features of the K nearest points, nearest first -> (..., C)."""
-        k = nbr_feats.shape[-2]
-        w = torch.softmax(self.logits[:k], dim=0)
-        return (nbr_feats * w[:, None]).sum(dim=-2)
+        c_out, c_in, _, k = self.conv.weight.shape
+        if nbr_feats.shape[-2] < k:
+            pad = nbr_feats[..., -1:, :].expand(*nbr_feats.shape[:-2], k - nbr_feats.shape[-2], c_in)
+            nbr_feats = torch.cat([nbr_feats, pad], dim=-2)
+        w = self.conv.weight[:, :, 0, :].permute(0, 2, 1).reshape(c_out, k * c_in)
+        flat = nbr_feats.reshape(*nbr_feats.shape[:-2], k * c_in)
+        return F.relu(F.linear(flat, w, self.conv.bias))
+
+
+def sampler_targets(points: torch.Tensor, pos_contacts: torch.Tensor, tol: float = 0.0035
+                    ) -> torch.Tensor:
+    """The sampler's targets: the unique cloud points within ``tol`` of either end of a grasp.
+
+    ``points`` (N, 3) and ``pos_contacts`` (P, 2, 3) in metres (the view's positive
+    grasps).  When no point is that close (a sparse subsample), the nearest point of
+    each visible first contact is used instead.
+    """
+    ends = pos_contacts.reshape(-1, 3)
+    d = torch.cdist(points, ends)                                   # (N, 2P)
+    near = (d <= tol).any(dim=1)
+    if near.any():
+        return points[near]
+    return points[torch.unique(torch.cdist(pos_contacts[:, 0], points).argmin(dim=1))]
+
+
+def match_targets(c1: torch.Tensor, pos_contacts: torch.Tensor,
+                  generator: torch.Generator | None = None) -> torch.Tensor:
+    """Index of the target grasp of each contact: the grasp with the nearest end (either one).
+
+    ``c1`` (M, 3), ``pos_contacts`` (P, 2, 3), metres.  The grasps are shuffled first,
+    so a tie (the pitches of one contact pair share both ends) is broken at random.
+    """
+    perm = torch.randperm(pos_contacts.shape[0], generator=generator, device=pos_contacts.device)
+    ends = pos_contacts[perm].reshape(-1, 3)                        # (2P, 3): c1, c2, c1, ...
+    nearest = torch.cdist(c1.detach(), ends).argmin(dim=1)
+    return perm[nearest // 2]                                       # the grasp of that end
 
 
 # --------------------------------------------------------------------------- model
@@ -238,13 +281,13 @@ class L2G(nn.Module):
         self.sampler = _mlp([1152, 256, 256, 256, 3 * n_samples])
         self.temperature = nn.Parameter(torch.tensor(1.0))          # t, sigma = max(t^2, 0.01)
         # Regressor.
-        self.reg_pool = RankWeightedPooling(neighbourhood)
+        self.reg_pool = NeighbourhoodConv(neighbourhood, feat)
         self.reg_shared = _mlp([feat, feat], last_act=True)
-        self.reg_c2 = nn.Linear(feat, 3)
-        self.reg_cos = nn.Linear(feat, 1)
+        self.reg_c2 = _mlp([feat, 256, 3])
+        self.reg_cos = _mlp([feat, 256, 1])
         # Classifier.
-        self.cls_pool = RankWeightedPooling(neighbourhood)
-        self.cls_grasp_mlp = _mlp([7 if classifier_variant else 4, 64, feat])
+        self.cls_pool = NeighbourhoodConv(neighbourhood, feat)
+        self.cls_grasp_mlp = _mlp([7 if classifier_variant else 4, 64, feat], last_act=True)
         self.cls_head = _mlp([feat, 512, 256, 1])
         self.register_buffer("normalizer", torch.tensor(NORMALIZER, dtype=torch.float32),
                              persistent=False)
@@ -309,13 +352,11 @@ class L2G(nn.Module):
                 == b["pos_quats"].numel() // 4 == n_pos):
             raise ValueError("batch: pos_contacts, pos_cos, pos_centers and pos_quats differ in length")
         if n_pos > 0:
-            l_simp = simplification_loss(generated[0], pos_contacts[:, 0] / norm,
+            l_simp = simplification_loss(generated[0], sampler_targets(points, pos_contacts) / norm,
                                          self.config["simp_gamma"], self.config["simp_delta"])
-            # Match each soft contact to its nearest positive contact (either end), in metres.
-            ends = pos_contacts.reshape(-1, 3)                          # (2P, 3): c1, c2, c1, ...
+            # Each soft contact regresses to the grasp with its nearest end (see match_targets).
             c1_world = projected * norm
-            nearest = torch.cdist(c1_world.detach(), ends).argmin(dim=1)
-            pair = nearest // 2                                         # swap is implicit: see module doc
+            pair = match_targets(c1_world, pos_contacts)
             t_centres = b["pos_centers"].reshape(-1, 3)[pair]
             t_quats = b["pos_quats"].reshape(-1, 4)[pair]
             c2_n, cos = self._regress(self._neighbour_feats(projected, xyz, point_feats))
@@ -403,29 +444,10 @@ def _empty_prediction() -> dict[str, np.ndarray]:
 
 # --------------------------------------------------------------------------- checkpoints
 def save_checkpoint(model: L2G, path: str | os.PathLike, extra: dict | None = None) -> Path:
-    """Write ``{"kind": "l2g", config, state_dict, extra}`` atomically (tmp file + rename).
-
-    ``extra`` should hold plain Python values and tensors (it is read back with
-    ``torch.load(weights_only=True)``).
-    """
+    """Write ``{"kind": "l2g", config, state_dict, extra}`` atomically (``l2g.models.checkpoint``)."""
     if not isinstance(model, L2G):
         raise ValueError(f"save_checkpoint expects an L2G model, got {type(model).__name__}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"kind": CHECKPOINT_KIND, "version": CHECKPOINT_VERSION,
-               "config": dict(model.config),
-               "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-               "extra": dict(extra or {})}
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-    return path
+    return checkpoint.save(model, path, CHECKPOINT_KIND, extra)
 
 
 def load_checkpoint(path: str | os.PathLike, map_location="cpu",
@@ -436,32 +458,5 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu",
     checkpoint, its config differs from ``expected_config`` on any key given there,
     or its weights do not fit the architecture its config describes.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"L2G checkpoint not found: {path}")
-    try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is a bad checkpoint
-        raise ValueError(f"cannot read checkpoint {path}: {type(exc).__name__}: "
-                         f"{str(exc).splitlines()[0] if str(exc) else ''}") from exc
-    if not isinstance(payload, dict) or payload.get("kind") != CHECKPOINT_KIND:
-        kind = payload.get("kind") if isinstance(payload, dict) else type(payload).__name__
-        raise ValueError(f"{path} is not an L2G checkpoint (kind={kind!r})")
-    config = payload.get("config")
-    if not isinstance(config, dict) or "state_dict" not in payload:
-        raise ValueError(f"{path}: L2G checkpoint without config or state_dict")
-    for key, want in (expected_config or {}).items():
-        if config.get(key) != want:
-            raise ValueError(f"{path}: checkpoint config {key}={config.get(key)!r}, expected {want!r}")
-    try:
-        model = L2G(**config)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{path}: invalid L2G config {config}: {exc}") from exc
-    try:
-        model.load_state_dict(payload["state_dict"])
-    except RuntimeError as exc:
-        first = str(exc).splitlines()[0]
-        raise ValueError(f"{path}: weights do not match the L2G config "
-                         f"(encoder={config.get('encoder')!r}): {first}") from exc
-    model.to(map_location if isinstance(map_location, (str, torch.device)) else "cpu")
-    return model, dict(payload.get("extra") or {})
+    return checkpoint.load(path, CHECKPOINT_KIND, lambda config: L2G(**config), map_location,
+                           expected_config)

@@ -1,0 +1,97 @@
+"""Cost of one training step of each run, split into data / forward / backward + Adam.
+
+    python benchmarks/training.py --data /tmp/bench [--steps 10] [--threads 2] [--points 1024]
+                                  [--runs l2g_deco,l2g_deco_variant,gpnet_pointnet2,gpnet_deco]
+
+Builds a benchmark first with `l2g.data.prepare` (a few objects are enough; the step cost
+does not depend on the object count).  The models are untrained (the step cost does not
+depend on the weights; a DeCo encoder is built fresh in place of the pretrained one).
+Uses the `train:`, `l2g:` and `gpnet:` sections of params.yaml (``--scale``), prints one
+row per run: seconds per step (median of ``--steps`` after ``--warmup`` steps, and the
+fastest step: the machine is shared, the minimum is the least disturbed figure; ``cpu s``
+is the process CPU time of a step, all threads together) and the
+projected training time of ``epochs x views_per_epoch`` steps at the median.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import numpy as np
+import torch
+
+from l2g.config import load_params
+from l2g.data.dataset import ViewDataset
+from l2g.data.layout import GPNetData
+from l2g.train import build_model, resolve_device
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default="data/benchmark")
+    ap.add_argument("--scale", default=None)
+    ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--warmup", type=int, default=3, help="untimed steps per run first")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--points", type=int, default=None, help="override train.n_points")
+    ap.add_argument("--proposals", type=int, default=None, help="override gpnet.max_proposals_train")
+    ap.add_argument("--device", default=None, help="override train.device (auto, cpu, cuda)")
+    ap.add_argument("--runs", default="l2g_deco,l2g_deco_variant,gpnet_pointnet2,gpnet_deco")
+    ap.add_argument("--profile", action="store_true", help="also print the top operators per run")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    params = load_params(scale=args.scale)
+    if args.proposals:
+        params = dataclasses.replace(params, gpnet=dataclasses.replace(
+            params.gpnet, max_proposals_train=args.proposals))
+    t = params.train
+    n_points = args.points or t.n_points
+    device = resolve_device(args.device or t.device)
+    data = GPNetData(args.data)
+    ds = ViewDataset(data, data.train_shapes, n_points=n_points, cls_grasps=t.cls_grasps,
+                     cls_positive_ratio=t.cls_positive_ratio, progress=False)
+    steps = t.epochs * t.views_per_epoch
+    print(f"scale {params.scale}, {n_points} points, {args.threads} threads, device {device}, "
+          f"{len(ds)} views; projected time = {t.epochs} epochs x {t.views_per_epoch} views")
+    print(f"{'run':<18} {'data s':>7} {'fwd s':>7} {'bwd+opt s':>9} {'step s':>7} {'min s':>6} {'cpu s':>6} {'projected min':>13}")
+    for run in args.runs.split(","):
+        conf = dict(t.configurations[run], pretrained=False)
+        torch.manual_seed(0)
+        model = build_model(conf, params).to(device)
+        opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+        rng = np.random.default_rng(0)
+        rows = []
+        for s in range(args.steps + args.warmup):
+            c0, t0 = time.process_time(), time.perf_counter()
+            batch = ds.example(s % len(ds), rng)
+            t1 = time.perf_counter()
+            out = model.loss(batch)
+            _sync(device)
+            t2 = time.perf_counter()
+            opt.zero_grad(set_to_none=True)
+            out["total"].backward()
+            opt.step()
+            _sync(device)
+            t3 = time.perf_counter()
+            if s >= args.warmup:
+                rows.append((t1 - t0, t2 - t1, t3 - t2, t3 - t0, time.process_time() - c0))
+        d, f, b, total, cpu = np.median(np.asarray(rows), axis=0)
+        fastest = np.asarray(rows)[:, 3].min()
+        print(f"{run:<18} {d:7.3f} {f:7.3f} {b:9.3f} {total:7.3f} {fastest:6.3f} {cpu:6.3f} "
+              f"{total * steps / 60:13.1f}")
+        if args.profile:
+            from torch.profiler import profile
+            with profile() as prof:
+                out = model.loss(ds.example(0, rng))
+                out["total"].backward()
+            print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=12))
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,83 @@
+"""Checkpoint files of every model (L2G, GPNet), written and read in one place.
+
+A checkpoint is ``{"kind", "version", "config", "state_dict", "extra"}`` saved with
+``torch.save`` (atomically: a temporary file in the same folder, then a rename) and read
+back with ``torch.load(weights_only=True)``: ``extra`` must hold plain Python values,
+numpy-free containers and tensors.  The model class is rebuilt from ``config``.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Callable
+
+import torch
+from torch import nn
+
+VERSION = 1
+
+
+def save(model: nn.Module, path: str | os.PathLike, kind: str, extra: dict | None = None) -> Path:
+    """Write ``model`` (its ``config`` and weights) and ``extra`` to ``path`` atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"kind": kind, "version": VERSION, "config": dict(model.config),
+               "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+               "extra": dict(extra or {})}
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+    return path
+
+
+def read(path: str | os.PathLike, map_location="cpu") -> dict:
+    """The payload of a checkpoint file; ValueError when it is missing or unreadable."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"checkpoint not found: {path}")
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is a bad checkpoint
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        raise ValueError(f"cannot read checkpoint {path}: {type(exc).__name__}: {first}") from None
+    if not isinstance(payload, dict) or "kind" not in payload:
+        raise ValueError(f"{path} is not an l2g checkpoint")
+    return payload
+
+
+def load(path: str | os.PathLike, kind: str, build: Callable[[dict], nn.Module],
+         map_location="cpu", expected_config: dict | None = None) -> tuple[nn.Module, dict]:
+    """Rebuild a ``kind`` model with ``build(config)`` and load its weights -> (model, extra).
+
+    ValueError when the file is not a ``kind`` checkpoint, its config differs from
+    ``expected_config`` on a key given there, or the weights do not fit.
+    """
+    payload = read(path, map_location)
+    if payload["kind"] != kind:
+        raise ValueError(f"{path} is not a {kind} checkpoint (kind={payload['kind']!r})")
+    config = payload.get("config")
+    if not isinstance(config, dict) or "state_dict" not in payload:
+        raise ValueError(f"{path}: {kind} checkpoint without config or state_dict")
+    for key, want in (expected_config or {}).items():
+        if config.get(key) != want:
+            raise ValueError(f"{path}: checkpoint config {key}={config.get(key)!r}, expected {want!r}")
+    try:
+        model = build(dict(config))
+    except (TypeError, ValueError, KeyError) as exc:
+        raise ValueError(f"{path}: invalid {kind} config: {exc}") from None
+    try:
+        model.load_state_dict(payload["state_dict"])
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0]
+        raise ValueError(f"{path}: weights do not match the {kind} config "
+                         f"(encoder={config.get('encoder')!r}): {first}") from None
+    if isinstance(map_location, (str, torch.device)):
+        model.to(map_location)
+    return model, dict(payload.get("extra") or {})
