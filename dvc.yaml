@@ -83,6 +83,7 @@ stages:
         - scales.smoke.train
         - scales.smoke.l2g
         - scales.paper.train
+        - scales.paper.l2g
       outs:
         - models/${item}.pt
         - reports/train/${item}.csv:

@@ -78,6 +78,9 @@ l2g:
   w_reg: 1.0
   w_quat: 0.1
   w_cls: 1.0
+  # L2G's epochs = epochs_factor x train.epochs, halving every epochs_factor x
+  # train.lr_halve_every (an L2G step is ~0.2 s here, a GPNet step ~0.45 s).
+  epochs_factor: 1
 
 gpnet:
   grid_size: 10
@@ -99,7 +102,7 @@ scales:
   smoke:
     prepare: {n_train: 8, n_test: 4, n_shift: 3, pairs_per_object: 12, train_views: 3, test_views: 2, n_pretrain_shapes: 4}
     pretrain: {n_points: 256, epochs: 1, batch_size: 4, views_per_shape: 1}
-    train: {n_points: 256, epochs: 1, views_per_epoch: 4, val_objects: 2, cls_grasps: 64}
+    train: {n_points: 256, epochs: 12, views_per_epoch: 10, lr: 0.003, val_objects: 2, cls_grasps: 64}
     l2g: {n_samples: 32, neighbourhood: 16}
     gpnet: {max_proposals_train: 256}
     evaluate: {views: 2, n_points: 256, figure_objects: 2}
@@ -108,4 +111,5 @@ scales:
     pretrain: {n_points: 2048, epochs: 100, batch_size: 32, deco_dynamic_graph: true}
     train: {n_points: 4096, epochs: 400, views_per_epoch: 195, lr: 0.0001, lr_halve_every: 100, val_views: 5, temperature_lr: 0.0001}
     gpnet: {max_proposals_train: 4000}
+    l2g: {epochs_factor: 1}
     evaluate: {n_points: 4096}

@@ -80,6 +80,7 @@ class L2GParams:
     w_reg: float
     w_quat: float
     w_cls: float
+    epochs_factor: int      # L2G trains this many times train.epochs (and lr_halve_every)
 
 
 @dataclasses.dataclass(frozen=True)

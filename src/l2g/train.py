@@ -273,9 +273,12 @@ def run_configuration(params: Params, run: str, data_root: str | Path, encoder_p
         val_set = None
     torch.manual_seed(params.seed)
     model = build_model(configuration, params, encoder_path)
-    history = train(model, configuration["method"], train_set, val_set, epochs=t.epochs,
+    # An L2G step costs about half a GPNet step, so L2G gets `l2g.epochs_factor` times the
+    # epochs (same schedule shape: the halving period scales with it) in a similar budget.
+    factor = params.l2g.epochs_factor if configuration["method"] == "l2g" else 1
+    history = train(model, configuration["method"], train_set, val_set, epochs=t.epochs * factor,
                     views_per_epoch=t.views_per_epoch, lr=t.lr, weight_decay=t.weight_decay,
-                    lr_halve_every=t.lr_halve_every, seed=params.seed, checkpoint=checkpoint,
+                    lr_halve_every=t.lr_halve_every * factor, seed=params.seed, checkpoint=checkpoint,
                     progress=progress, on_epoch=on_epoch, temperature_lr=t.temperature_lr,
                     device=t.device, fingerprint={
                         "run": run, "configuration": configuration, "n_points": t.n_points,
