@@ -79,8 +79,9 @@ l2g:
   w_quat: 0.1
   w_cls: 1.0
   # L2G's epochs = epochs_factor x train.epochs, halving every epochs_factor x
-  # train.lr_halve_every (an L2G step is ~0.2 s here, a GPNet step ~0.45 s).
-  epochs_factor: 1
+  # train.lr_halve_every (an L2G step is ~0.2 s here, a GPNet step ~0.45 s): 24 epochs,
+  # ~13 min per L2G run.  With 12 its classifier BCE was still falling fast.
+  epochs_factor: 2
 
 gpnet:
   grid_size: 10
