@@ -28,7 +28,7 @@ predict    grasps for a point cloud with a trained model (L2G or GPNet)::
     (``--remove-table`` drops points at z <= 2 mm first).  GRASPS.npz: ``centers``,
     ``quaternions`` (w x y z), ``widths``, ``contacts`` (N, 2, 3), ``scores``, sorted by
     score, in the input's frame: usable as IN.npz of ``simulate``.  Without ``--model``
-    the shipped L2G-DeCo checkpoint (models/l2g_deco_default.pt) is used.
+    the default run's L2G-DeCo checkpoint (models/l2g_deco.pt, made by `dvc repro`) is used.
 
 Bad input (a missing file or key, wrong shapes, NaN, non-unit quaternions, unknown
 shape names, an object that does not load) prints one line ``error: ...`` on stderr

@@ -10,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "l2g_deco_default.pt"
+# The default run's L2G-DeCo checkpoint: a DVC output of `train_l2g@l2g_deco` (`dvc repro`
+# or `dvc pull`), not held in git.
+DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "l2g_deco.pt"
 CLOUD_EXTENSIONS = (".npy", ".ply", ".pcd", ".xyz")
 MAX_EXTENT = 1.0   # m: a cloud wider than this is almost surely not in metres
 
