@@ -79,9 +79,10 @@ l2g:
   w_quat: 0.1
   w_cls: 1.0
   # L2G's epochs = epochs_factor x train.epochs, halving every epochs_factor x
-  # train.lr_halve_every (an L2G step is ~0.2 s here, a GPNet step ~0.45 s): 24 epochs,
-  # ~13 min per L2G run.  With 12 its classifier BCE was still falling fast.
-  epochs_factor: 2
+  # train.lr_halve_every (an L2G step is ~0.25 s here, a GPNet step ~0.5 s): 36 epochs,
+  # ~17 min per L2G run.  With 12 its classifier BCE was still falling fast, with 24 it
+  # still fell 5 % over the last fifth.
+  epochs_factor: 3
 
 gpnet:
   grid_size: 10
@@ -104,7 +105,7 @@ scales:
     prepare: {n_train: 8, n_test: 4, n_shift: 3, pairs_per_object: 12, train_views: 3, test_views: 2, n_pretrain_shapes: 4}
     pretrain: {n_points: 256, epochs: 1, batch_size: 4, views_per_shape: 1}
     train: {n_points: 256, epochs: 12, views_per_epoch: 10, lr: 0.003, val_objects: 2, cls_grasps: 64}
-    l2g: {n_samples: 32, neighbourhood: 16}
+    l2g: {n_samples: 32, neighbourhood: 16, epochs_factor: 2}
     gpnet: {max_proposals_train: 256}
     evaluate: {views: 2, n_points: 256, figure_objects: 2}
   paper:

@@ -7,6 +7,7 @@ import torch
 
 from l2g.models import deco_pretrain as dp
 from l2g.models.encoders import build_encoder
+from l2g.models.gpnet import GPNet, save_checkpoint
 
 torch.set_num_threads(1)
 
@@ -199,11 +200,15 @@ def test_load_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="not found"):
         dp.load_encoder(tmp_path / "missing.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(ValueError, match="not a readable"):
+    with pytest.raises(ValueError, match="cannot read checkpoint"):
         dp.load_encoder(tmp_path / "junk.pt")
     torch.save({"weights": torch.zeros(3)}, tmp_path / "other.pt")
-    with pytest.raises(ValueError, match="not an l2g encoder"):
+    with pytest.raises(ValueError, match="not an l2g checkpoint"):
         dp.load_encoder(tmp_path / "other.pt")
+    gpnet = GPNet(encoder="pointnet", encoder_kwargs={"width": 0.25})
+    save_checkpoint(gpnet, tmp_path / "gpnet.pt")
+    with pytest.raises(ValueError, match="not an l2g encoder checkpoint"):
+        dp.load_encoder(tmp_path / "gpnet.pt")
     path = dp.save_encoder(tiny_deco(), tmp_path / "enc.pt")
     payload = torch.load(path, weights_only=True)
     payload["config"]["width"] = 0.5

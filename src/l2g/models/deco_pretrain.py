@@ -31,6 +31,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from . import checkpoint
 from .encoders import ENCODERS, DeCoEncoder, PointEncoder
 
 __all__ = [
@@ -47,8 +48,7 @@ __all__ = [
     "linear_probe",
 ]
 
-CHECKPOINT_FORMAT = "l2g-encoder"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_KIND = "encoder"
 
 
 # ------------------------------------------------------------------------ data helpers
@@ -280,26 +280,10 @@ def pretrain(encoder: DeCoEncoder, shapes: Sequence[np.ndarray], epochs: int,
 
 
 def save_encoder(encoder: PointEncoder, path) -> Path:
-    """Write the encoder (name, config, weights) to ``path`` atomically (tmp + os.replace)."""
+    """Write the encoder (config, weights; its name in ``extra``) with ``l2g.models.checkpoint``."""
     if not isinstance(encoder, PointEncoder) or encoder.name not in ENCODERS:
         raise ValueError(f"save_encoder: not an l2g encoder: {type(encoder).__name__}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {
-        "format": CHECKPOINT_FORMAT,
-        "version": CHECKPOINT_VERSION,
-        "name": encoder.name,
-        "config": dict(encoder.config),
-        "state_dict": {k: v.detach().cpu() for k, v in encoder.state_dict().items()},
-    }
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    return checkpoint.save(encoder, path, CHECKPOINT_KIND, extra={"name": encoder.name})
 
 
 def load_encoder(path, map_location="cpu") -> PointEncoder:
@@ -311,26 +295,12 @@ def load_encoder(path, map_location="cpu") -> PointEncoder:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"encoder checkpoint not found: {path}")
-    try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as e:  # noqa: BLE001 -- any unpickling failure means "not ours"
-        raise ValueError(f"{path} is not a readable encoder checkpoint: "
-                         f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not an l2g encoder checkpoint")
-    if payload.get("version") != CHECKPOINT_VERSION:
-        raise ValueError(f"{path}: checkpoint version {payload.get('version')} is not "
-                         f"supported (expected {CHECKPOINT_VERSION})")
-    name = payload.get("name")
+    name = (checkpoint.read(path, map_location).get("extra") or {}).get("name")
     if name not in ENCODERS:
-        raise ValueError(f"{path}: unknown encoder {name!r}")
-    try:
-        enc = ENCODERS[name](**payload["config"])
-        enc.load_state_dict(payload["state_dict"], strict=True)
-    except (TypeError, RuntimeError, KeyError) as e:
-        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ValueError(f"{path}: weights do not match encoder {name!r}: {msg}") from None
-    return enc.eval()
+        raise ValueError(f"{path} is not an l2g encoder checkpoint (encoder name {name!r})")
+    encoder, _ = checkpoint.load(path, CHECKPOINT_KIND, lambda config: ENCODERS[name](**config),
+                                 map_location)
+    return encoder.eval()
 
 
 # ------------------------------------------------------------------------ linear probe
