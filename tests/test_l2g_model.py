@@ -202,6 +202,15 @@ def test_matching_takes_the_grasp_of_the_nearest_end_and_breaks_pitch_ties_at_ra
     assert seen == {1, 2}                                              # ties: both pitches
 
 
+def test_ends_a_rounding_error_apart_still_tie_but_a_millimetre_does_not():
+    base = torch.tensor([[0.0, 0.1, 0], [0.05, 0.1, 0]])
+    c1 = torch.tensor([[0.001, 0.1, 0]])
+    for shift, both in ((3e-8, True), (1e-3, False)):
+        contacts = torch.stack([base, base + torch.tensor([shift, 0.0, 0.0])])
+        seen = {match_targets(c1, contacts, torch.Generator().manual_seed(s)).item() for s in range(30)}
+        assert seen == ({0, 1} if both else {1})                       # 1 mm: grasp 1 is nearer
+
+
 def _pinned_model():
     """A model whose contacts and regression are set by hand (4-point cloud, M = 2)."""
     torch.manual_seed(0)

@@ -127,6 +127,20 @@ def test_gpnet_resume_equals_an_uninterrupted_run(tiny_data, tmp_path, monkeypat
     assert not np.allclose(straight["train_total"], fresh["train_total"], rtol=1e-5)
 
 
+def test_gpnet_validation_leaves_the_training_draws_alone(tiny_data, tmp_path):
+    """Validating (any objects) must not consume GPNet's target generator, and draws the
+    same targets every epoch."""
+    ds = ViewDataset(tiny_data, tiny_data.train_shapes, n_points=128, cls_grasps=32, progress=False)
+    val = ViewDataset(tiny_data, tiny_data.train_shapes[:1], n_points=128, cls_grasps=32, progress=False)
+    kw = dict(epochs=2, views_per_epoch=2, lr=0.0, weight_decay=0.0, lr_halve_every=2, seed=0,
+              progress=False)
+    alone = train(_gpnet(), "gpnet", ds, None, checkpoint=tmp_path / "a.pt", **kw)
+    validated = train(_gpnet(), "gpnet", ds, val, checkpoint=tmp_path / "b.pt", **kw)
+    np.testing.assert_allclose(alone["train_total"], validated["train_total"], rtol=1e-6)
+    # lr 0: the weights never change, so a fixed validation draw gives the same losses
+    np.testing.assert_allclose(validated["val_total"].iloc[0], validated["val_total"].iloc[1], rtol=1e-6)
+
+
 def test_temperature_has_its_own_clock(tiny_data, tmp_path):
     ds = ViewDataset(tiny_data, tiny_data.train_shapes, n_points=128, cls_grasps=32, progress=False)
     kw = dict(views_per_epoch=3, weight_decay=0.0, lr_halve_every=1, seed=0, progress=False)

@@ -100,10 +100,24 @@ def _as_floats(out: dict) -> dict:
 
 @torch.no_grad()
 def validate(model, dataset: ViewDataset, seed: int) -> dict:
+    """Mean losses over `dataset`, the same draws every epoch.
+
+    A model with its own target generator (GPNet) validates from a fixed state of it,
+    and its training state is restored after: validation neither consumes the training
+    draws nor changes from one epoch to the next.
+    """
     model.eval()
     rng = np.random.default_rng(seed)
-    rows = [_as_floats(model.loss(dataset.example(i, rng))) for i in range(len(dataset))]
-    model.train()
+    get_state = getattr(model, "get_rng_state", None)
+    saved = get_state() if get_state else None
+    if saved is not None:
+        model.set_rng_state(np.random.default_rng([seed, 7]).bit_generator.state)
+    try:
+        rows = [_as_floats(model.loss(dataset.example(i, rng))) for i in range(len(dataset))]
+    finally:
+        if saved is not None:
+            model.set_rng_state(saved)
+        model.train()
     return _mean_terms(rows)
 
 

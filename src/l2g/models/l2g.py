@@ -59,6 +59,7 @@ from l2g.models import checkpoint
 CHECKPOINT_KIND = "l2g"
 
 _EPS = 1e-9
+TIE_TOLERANCE = 1e-6   # metres: grasp ends this close to the nearest one tie in match_targets
 
 
 # --------------------------------------------------------------------------- torch geometry
@@ -236,7 +237,11 @@ def match_targets(c1: torch.Tensor, pos_contacts: torch.Tensor,
     """
     perm = torch.randperm(pos_contacts.shape[0], generator=generator, device=pos_contacts.device)
     ends = pos_contacts[perm].reshape(-1, 3)                        # (2P, 3): c1, c2, c1, ...
-    nearest = torch.cdist(c1.detach(), ends).argmin(dim=1)
+    d = torch.cdist(c1.detach(), ends)
+    # Ends within TIE_TOLERANCE of the nearest count as tied (stored contacts of one pair
+    # may differ in the last bits): the first of them in the shuffled order wins.
+    tied = d <= d.min(dim=1, keepdim=True).values + TIE_TOLERANCE
+    nearest = tied.to(torch.uint8).argmax(dim=1)                    # first True
     return perm[nearest // 2]                                       # the grasp of that end
 
 
