@@ -10,7 +10,8 @@ Uses the `train:`, `l2g:` and `gpnet:` sections of params.yaml (``--scale``), pr
 row per run: seconds per step (median of ``--steps`` after ``--warmup`` steps, and the
 fastest step: the machine is shared, the minimum is the least disturbed figure; ``cpu s``
 is the process CPU time of a step, all threads together) and the
-projected training time of ``epochs x views_per_epoch`` steps at the median.
+projected training time of ``epochs x views_per_epoch`` steps at the median (L2G:
+``l2g.epochs_factor`` times the epochs, as the pipeline trains it).
 """
 from __future__ import annotations
 
@@ -51,9 +52,10 @@ def main() -> None:
     data = GPNetData(args.data)
     ds = ViewDataset(data, data.train_shapes, n_points=n_points, cls_grasps=t.cls_grasps,
                      cls_positive_ratio=t.cls_positive_ratio, progress=False)
-    steps = t.epochs * t.views_per_epoch
+    steps = t.epochs * t.views_per_epoch          # L2G: x l2g.epochs_factor (below)
     print(f"scale {params.scale}, {n_points} points, {args.threads} threads, device {device}, "
-          f"{len(ds)} views; projected time = {t.epochs} epochs x {t.views_per_epoch} views")
+          f"{len(ds)} views; projected time = {t.epochs} epochs x {t.views_per_epoch} views "
+          f"(L2G: x {params.l2g.epochs_factor})")
     print(f"{'run':<18} {'data s':>7} {'fwd s':>7} {'bwd+opt s':>9} {'step s':>7} {'min s':>6} {'cpu s':>6} {'projected min':>13}")
     for run in args.runs.split(","):
         conf = dict(t.configurations[run], pretrained=False)
@@ -79,7 +81,7 @@ def main() -> None:
         d, f, b, total, cpu = np.median(np.asarray(rows), axis=0)
         fastest = np.asarray(rows)[:, 3].min()
         print(f"{run:<18} {d:7.3f} {f:7.3f} {b:9.3f} {total:7.3f} {fastest:6.3f} {cpu:6.3f} "
-              f"{total * steps / 60:13.1f}")
+              f"{total * steps * (params.l2g.epochs_factor if conf['method'] == 'l2g' else 1) / 60:13.1f}")
         if args.profile:
             from torch.profiler import profile
             with profile() as prof:

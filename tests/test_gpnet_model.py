@@ -142,6 +142,39 @@ def test_multi_angle_loss_on_a_hand_computed_case():
     assert got.item() != pytest.approx(((0.26 + 0.0) / 2), rel=1e-3)     # not a plain sum
 
 
+def test_the_loss_uses_the_multi_angle_term_on_its_own_targets(monkeypatch):
+    """GPNet.loss: angle = the multi-angle formula (by hand, per proposal) on the pitch sets
+    of that step's targets, and total = proposal + grasp + w_angle * angle + offset."""
+    torch.manual_seed(0)
+    pts, batch = cylinder_view(n=200, n_grasps=150)
+    # every contact pair at three successful pitches: pitch sets of three
+    c1, c2, _ = g.grasp_to_contacts(batch["gt_centers"].numpy(), batch["gt_quats"].numpy(),
+                                    batch["gt_widths"].numpy())
+    cos = np.tile([-0.4, 0.0, 0.4], len(c1))
+    centres, quats, widths = g.contacts_to_grasp(np.repeat(c1, 3, 0), np.repeat(c2, 3, 0), cos)
+    batch.update(gt_centers=torch.tensor(centres, dtype=torch.float32),
+                 gt_quats=torch.tensor(quats, dtype=torch.float32),
+                 gt_widths=torch.tensor(widths, dtype=torch.float32), gt_labels=torch.ones(len(cos)))
+    model = GPNet(**SMALL)
+    seen = {}
+    targets, regress = GPNet._targets, GPNet._regress
+    monkeypatch.setattr(GPNet, "_targets", lambda self, *a: seen.setdefault("t", targets(self, *a)))
+    monkeypatch.setattr(GPNet, "_regress", lambda self, *a: seen.setdefault("r", regress(self, *a)))
+    with torch.no_grad():
+        out = model.loss(batch)
+    t, cos = seen["t"], seen["r"][1].numpy().astype(np.float64)
+    eps = model.config["angle_eps"]
+    per_row = []
+    for j in range(len(cos)):
+        d = (cos[j] - t["ang_cos"][t["ang_row"] == j]) ** 2
+        m = len(d)
+        per_row.append((1 - eps * (m + 1) / m) * d.min() + eps / m * d.sum() if m else 0.0)
+    assert len(cos) > 5 and np.bincount(t["ang_row"]).max() > 1       # some pitch sets of several
+    assert float(out["angle"]) == pytest.approx(np.mean(per_row), rel=1e-5)
+    want = (out["proposal"] + out["grasp"] + model.config["w_angle"] * out["angle"] + out["offset"])
+    assert float(out["total"]) == pytest.approx(float(want), rel=1e-6)
+
+
 # --------------------------------------------------------------------------- NMS
 def nms_reference(centres, quats, scores, dist, angle):
     order = sorted(range(len(scores)), key=lambda i: -scores[i])     # stable

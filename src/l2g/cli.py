@@ -67,7 +67,7 @@ def _add_simulate(sub) -> None:
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     p.add_argument("--mode", choices=("fast", "reference"), default="fast",
                    help="fast (default) or GPNet's slower reference procedure")
-    p.add_argument("--offset", type=float, default=0.015, metavar="METRES",
+    p.add_argument("--offset", type=float, default=None, metavar="METRES",
                    help="move the centres this far along the gripper z before simulating "
                         "(GPNet's protocol: 0.015, the default; 0 = as given; at most 0.05)")
     p.set_defaults(func=_run_simulate)
@@ -121,12 +121,12 @@ def _load_objects(obj: pathlib.Path, arrays: dict, grasps: pathlib.Path):
 
 
 def _run_simulate(args) -> int:
-    from l2g.sim import Status, check_offset, simulate_shapes
+    from l2g.sim import PROTOCOL_OFFSET, Status, check_offset, simulate_shapes
 
     if args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
     try:
-        offset = check_offset(args.offset)
+        offset = check_offset(PROTOCOL_OFFSET if args.offset is None else args.offset)
     except ValueError as exc:
         raise UsageError(f"--{exc}") from None
     arrays = _read_grasps(args.grasps)
