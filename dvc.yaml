@@ -141,13 +141,18 @@ stages:
         - notebooks/05_evaluation.ipynb
         - src/l2g/evaluate.py
         - src/l2g/metrics.py
-        - src/l2g/models/gpnet.py
+        - src/l2g/models          # predict, NMS, checkpoints
+        - src/l2g/train.py        # load_model
+        - src/l2g/objects         # the simulated convex parts
+        - src/l2g/data/views.py   # the sampled test clouds
         - src/l2g/sim
         - data/benchmark
         - models/${item}.pt
       params: &evaluate_params
         - scale
         - seed
+        - train.configurations
+        - train.threads
         - evaluate.views
         - evaluate.n_points
         - evaluate.workers
@@ -179,6 +184,10 @@ stages:
       - notebooks/06_domain_shift.ipynb
       - src/l2g/evaluate.py
       - src/l2g/metrics.py
+      - src/l2g/models
+      - src/l2g/train.py
+      - src/l2g/objects
+      - src/l2g/data/views.py
       - src/l2g/sim
       - data/benchmark
       - models/gpnet_pointnet2.pt
@@ -186,6 +195,8 @@ stages:
     params:
       - scale
       - seed
+      - train.configurations
+      - train.threads
       - evaluate.views
       - evaluate.n_points
       - evaluate.workers
@@ -206,12 +217,17 @@ stages:
     deps:
       - notebooks/07_timing.ipynb
       - src/l2g/evaluate.py
+      - src/l2g/models
+      - src/l2g/train.py
+      - src/l2g/data/views.py
       - data/benchmark
       - models/gpnet_pointnet2.pt
       - models/l2g_deco.pt
     params:
       - scale
       - seed
+      - train.configurations
+      - train.threads
       - evaluate.views
       - evaluate.n_points
       - evaluate.workers

@@ -50,12 +50,15 @@ train:
   # The thesis: Adam 1e-4, 400-500 epochs of all shapes, lr halved every 100 (the `paper`
   # scale).  Measured step cost here (python benchmarks/training.py --data <bench>;
   # 1024 points, 2 threads): L2G-DeCo ~0.23-0.26 s (faithful w_avg convs and heads),
-  # GPNet ~0.50 s at 2000 proposals (0.42 s at 1000, 0.60 s at 4000).  12 x 100 = 1200
-  # steps: ~5 min (L2G) / ~10 min (GPNet) of steps, plus ~3 s / ~6 s of validation per
-  # epoch: ~33 min for the four runs.  A 10x learning rate halved every 3 epochs (the
-  # last fifth runs at 1/8 of it, so the curves level off); the sampler temperature on
-  # its own clock (temperature_lr, never halved): sigma reaches its floor (0.01) after
-  # ~300-600 steps, well before the last fifth (the original: epoch ~60 of 500).
+  # GPNet ~0.50 s at 2000 proposals (0.42 s at 1000, 0.60 s at 4000).  GPNet: 12 x 100 =
+  # 1200 steps, ~11 min per run; L2G: l2g.epochs_factor x that (3600 steps, ~17 min), plus
+  # ~3 s / ~8 s of validation per epoch: ~57 min for the four runs.  A 10x learning rate
+  # halved every quarter of the run (the last fifth runs at 1/8 of it); the sampler
+  # temperature on its own clock (temperature_lr, never halved): sigma reaches its floor
+  # (0.01) after ~300-600 steps, well before the last fifth (the original: epoch ~60 of 500).
+  # bf16 autocast (this CPU has AMX) was measured and not adopted: 1.45x on an L2G step
+  # with every matrix product in bf16, 1.1-1.15x when only the feature products are
+  # (coordinates in bf16 lose the millimetres the contacts need).
   epochs: 12
   views_per_epoch: 100
   lr: 0.001
