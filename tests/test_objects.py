@@ -264,8 +264,11 @@ def test_load_object_folder(tmp_path):
         '</geometry></visual></link></robot>')
     _box_obj(tmp_path / "can.stl")
     (tmp_path / "objects.csv").write_text("name\n")
+    _box_obj(tmp_path / "mug_000_vhacd.obj")       # the mug's decomposition: not an object
+    _box_obj(tmp_path / "duck_vhacd.obj")          # no duck beside it: an object
     found = load_object_folder(tmp_path)
-    assert found == {"can": tmp_path / "can.stl", "mug_000": tmp_path / "mug_000.urdf"}
+    assert found == {"can": tmp_path / "can.stl", "duck_vhacd": tmp_path / "duck_vhacd.obj",
+                     "mug_000": tmp_path / "mug_000.urdf"}
     assert object_mass(found["mug_000"]) is None  # no <inertial>
     with pytest.raises(ObjectLoadError):
         load_object_folder(tmp_path / "nowhere")

@@ -202,7 +202,11 @@ def load_object(path) -> trimesh.Trimesh:
 
 def load_object_folder(folder) -> dict[str, pathlib.Path]:
     """Map each object file stem in ``folder`` (not recursive) to its file,
-    preferring a .urdf over a mesh of the same stem (then .obj, .stl, .ply)."""
+    preferring a .urdf over a mesh of the same stem (then .obj, .stl, .ply).
+
+    ``<stem>_vhacd`` beside ``<stem>`` is that object's convex decomposition (ours,
+    and pybullet_data's), not an object of its own: it is left out.
+    """
     folder = pathlib.Path(folder)
     if not folder.is_dir():
         raise ObjectLoadError(f"{folder}: no such folder")
@@ -214,7 +218,8 @@ def load_object_folder(folder) -> dict[str, pathlib.Path]:
         old = found.get(f.stem)
         if old is None or OBJECT_EXTENSIONS.index(ext) < OBJECT_EXTENSIONS.index(old.suffix.lower()):
             found[f.stem] = f
-    return dict(sorted(found.items()))
+    parts = [stem for stem in found if stem.endswith("_vhacd") and stem[:-len("_vhacd")] in found]
+    return {stem: f for stem, f in sorted(found.items()) if stem not in parts}
 
 
 def object_mass(path) -> float | None:
