@@ -28,10 +28,12 @@ class _View:
     swap: np.ndarray           # (K,) True where contact 1 plays c1
 
 
-def _draw(rng: np.random.Generator, pool: np.ndarray, n: int) -> np.ndarray:
-    """n items of `pool`: without replacement when there are enough, else all plus repeats."""
+def draw(rng: np.random.Generator, pool: np.ndarray, n: int) -> np.ndarray:
+    """n items of `pool`: without replacement when there are enough, else all plus random
+    repeats (the training examples of L2G and GPNet alike)."""
+    pool = np.asarray(pool)
     if n <= 0 or len(pool) == 0:
-        return pool[:0]
+        return pool[:0].astype(np.int64)
     if len(pool) >= n:
         return rng.choice(pool, n, replace=False)
     return np.concatenate([pool, rng.choice(pool, n - len(pool), replace=True)])
@@ -80,7 +82,7 @@ class ViewDataset:
         # the classifier sees the thesis' 3 : 7 whatever the object's positive rate.
         n_pos = int(round(self.cls_grasps * self.cls_positive_ratio)) if len(neg) else self.cls_grasps
         n_pos = n_pos if len(pos) else 0
-        cls = np.concatenate([_draw(rng, pos, n_pos), _draw(rng, neg, self.cls_grasps - n_pos)])
+        cls = np.concatenate([draw(rng, pos, n_pos), draw(rng, neg, self.cls_grasps - n_pos)])
         f = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
         visible_pos = view.visible[pos]
         return {

@@ -37,6 +37,8 @@ CX = 160
 CY = 120
 #: Divide world-frame clouds by this to get the network's normalised frame.
 NORMALIZER = np.array([0.11, 0.11, 0.22])
+#: A grasp contact this close to a view point is visible (metres; L2G and GPNet, 3.5 mm).
+CONTACT_TOLERANCE = 0.0035
 #: Workspace crop: |x| <= 0.11, |y| <= 0.11, z <= 0.22 (metres).
 CROP = (0.11, 0.11, 0.22)
 #: Points at or below this height belong to the table (metres).
@@ -278,7 +280,7 @@ def render_view(mesh, position, quat) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- grasps / sampling
-def visible_grasps(cloud: np.ndarray, contacts: np.ndarray, tol: float = 0.0035,
+def visible_grasps(cloud: np.ndarray, contacts: np.ndarray, tol: float = CONTACT_TOLERANCE,
                    details: bool = False):
     """Grasps seen in a view: a contact within ``tol`` metres of the cloud.
 

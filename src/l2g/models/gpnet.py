@@ -80,7 +80,8 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from l2g import geometry
-from l2g.data.views import NORMALIZER, visible_grasps
+from l2g.data.dataset import draw
+from l2g.data.views import CONTACT_TOLERANCE, NORMALIZER, visible_grasps
 from l2g.models import checkpoint, ops
 
 CHECKPOINT_KIND = "gpnet"
@@ -251,7 +252,7 @@ class GPNet(nn.Module):
                  encoder_kwargs: dict | None = None,
                  grid_size: int = 10, grid_pitch: float = 0.022, max_anchors: int = 400,
                  gate: float = 0.075, positive_radius: float = 0.038,
-                 contact_threshold: float = 0.0035, local_k: int = 100,
+                 contact_threshold: float = CONTACT_TOLERANCE, local_k: int = 100,
                  local_radius: float = 0.011, proposal_label: str = "candidate",
                  max_proposals_train: int = 4000, grasp_positive_fraction: float = 0.5,
                  outside_anchors: int = 50,
@@ -468,7 +469,7 @@ class GPNet(nn.Module):
         if len(g_c) > cfg["max_gt_grasps"]:                      # GPNet's 5000 + 5000 draw
             half = int(cfg["max_gt_grasps"]) // 2
             pos, neg = np.flatnonzero(g_l), np.flatnonzero(~g_l)
-            sel = np.concatenate([_draw(rng, pos, half), _draw(rng, neg, half)])
+            sel = np.concatenate([draw(rng, pos, half), draw(rng, neg, half)])
             g_c, g_q, g_w, g_l = g_c[sel], g_q[sel], g_w[sel], g_l[sel]
         a1, a2, g_cos = geometry.grasp_to_contacts(g_c, g_q, g_w)
 
@@ -515,9 +516,9 @@ class GPNet(nn.Module):
         n_pos = n_pos if len(pos_keys) else 0
         n_succ = int(round(n_pos * cfg["grasp_positive_fraction"])) if len(fail) else n_pos
         n_succ = n_succ if len(succ) else 0
-        take_s = _draw(rng, succ, n_succ)
-        take_f = _draw(rng, fail, n_pos - n_succ)
-        take_n = _draw(rng, np.arange(len(nkeys)), m - n_pos)
+        take_s = draw(rng, succ, n_succ)
+        take_f = draw(rng, fail, n_pos - n_succ)
+        take_n = draw(rng, np.arange(len(nkeys)), m - n_pos)
         sampled = np.concatenate([pos_keys[take_s], pos_keys[take_f], nkeys[take_n]])
         out["prop_contact"] = sampled // max(n_anchor, 1)
         out["prop_anchor"] = sampled % max(n_anchor, 1)
@@ -561,7 +562,7 @@ class GPNet(nn.Module):
             pos, neg = np.flatnonzero(v_ok), np.flatnonzero(~v_ok)
             n_p = int(round(k * cfg["cls_positive_fraction"])) if len(neg) else k
             n_p = n_p if len(pos) else 0
-            sel = np.concatenate([_draw(rng, pos, n_p), _draw(rng, neg, k - n_p)])
+            sel = np.concatenate([draw(rng, pos, n_p), draw(rng, neg, k - n_p)])
             sel = sel if len(v_ok) else np.zeros(0, int)
             out["cls_c1"], out["cls_centre"] = v_contact[sel], v_centre[sel]
             out["cls_cos"], out["cls_label"] = v_cos[sel], v_ok[sel].astype(float)
@@ -733,16 +734,6 @@ def _np(x) -> np.ndarray:
     if torch.is_tensor(x):
         x = x.detach().cpu().numpy()
     return np.asarray(x, dtype=np.float64)
-
-
-def _draw(rng: np.random.Generator, pool: np.ndarray, n: int) -> np.ndarray:
-    """n items of ``pool``: without replacement when enough, else all plus random repeats."""
-    pool = np.asarray(pool)
-    if n <= 0 or len(pool) == 0:
-        return pool[:0].astype(np.int64)
-    if len(pool) >= n:
-        return rng.choice(pool, n, replace=False)
-    return np.concatenate([pool, rng.choice(pool, n - len(pool), replace=True)])
 
 
 def _pairs_within(a: np.ndarray, b: np.ndarray, r: float, chunk: int = 4096

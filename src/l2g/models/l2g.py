@@ -53,7 +53,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from l2g import geometry
-from l2g.data.views import NORMALIZER
+from l2g.data.views import CONTACT_TOLERANCE, NORMALIZER
 from l2g.models import checkpoint
 
 CHECKPOINT_KIND = "l2g"
@@ -212,7 +212,7 @@ class NeighbourhoodConv(nn.Module):
         return F.relu(F.linear(flat, w, self.conv.bias))
 
 
-def sampler_targets(points: torch.Tensor, pos_contacts: torch.Tensor, tol: float = 0.0035
+def sampler_targets(points: torch.Tensor, pos_contacts: torch.Tensor, tol: float = CONTACT_TOLERANCE
                     ) -> torch.Tensor:
     """The sampler's targets: the unique cloud points within ``tol`` of either end of a grasp.
 
