@@ -58,19 +58,16 @@ def main() -> None:
             l2g=dataclasses.replace(base.l2g, neighbourhood=k, epochs_factor=1))
         checkpoint = out / f"{args.run}_{n_points}_{k}_{args.epochs}.pt"
         t0 = time.perf_counter()
-        if checkpoint.is_file():
-            history = load_model(checkpoint)[1]["history"]
-        else:
-            history = run_configuration(params, args.run, args.data, args.encoder, checkpoint)[1]
-            history = history.to_dict("records")
+        if not checkpoint.is_file():
+            run_configuration(params, args.run, args.data, args.encoder, checkpoint)
         minutes = (time.perf_counter() - t0) / 60
-        model, _ = load_model(checkpoint)
+        model, extra = load_model(checkpoint)
         torch.set_num_threads(params.train.threads)
         records = predict_views(model, data, val_shapes, base.evaluate.views, n_points, base.seed,
                                 desc=f"{arm} predicting")
         simulate_records(records, Path(args.data) / "objects", workers=base.evaluate.workers)
         summary = metrics.summarize(score_records(records, data)[0])
-        last = history[-1]
+        last = extra["history"][-1]
         rows.append({"arm": arm, "train_min": minutes, "val_bce": last.get("val_bce", np.nan),
                      "val_recall": last.get("val_cls_recall", np.nan),
                      "grasps": float(np.mean([len(r["centers"]) for r in records])),
@@ -80,7 +77,7 @@ def main() -> None:
                      "cov@100": summary.loc["coverage", "top100"],
                      "ms_per_view": 1000 * float(np.mean([r["seconds"] for r in records]))})
     print(f"\nL2G-DeCo, {args.epochs} epochs x {base.train.views_per_epoch} views per arm; "
-          f"{len(val_shapes)} validation objects x {base.evaluate.views} views (train minutes 0 = reused)")
+          f"{len(val_shapes)} validation objects x {base.evaluate.views} views (train minutes ~0: a checkpoint reused)")
     print(f"{'arm':<10} {'train min':>9} {'val BCE':>8} {'val rec':>8} {'grasps':>7} {'sim@10':>7} "
           f"{'sim@100':>8} {'cov@10':>7} {'cov@100':>8} {'ms/view':>8}")
     for r in rows:

@@ -25,7 +25,7 @@ import torch
 from l2g.config import load_params
 from l2g.data.dataset import ViewDataset
 from l2g.data.layout import GPNetData
-from l2g.train import build_model, resolve_device
+from l2g.train import build_model, epochs_factor, resolve_device
 
 
 def main() -> None:
@@ -52,7 +52,7 @@ def main() -> None:
     data = GPNetData(args.data)
     ds = ViewDataset(data, data.train_shapes, n_points=n_points, cls_grasps=t.cls_grasps,
                      cls_positive_ratio=t.cls_positive_ratio, progress=False)
-    steps = t.epochs * t.views_per_epoch          # L2G: x l2g.epochs_factor (below)
+    steps = t.epochs * t.views_per_epoch          # x epochs_factor per method (below)
     print(f"scale {params.scale}, {n_points} points, {args.threads} threads, device {device}, "
           f"{len(ds)} views; projected time = {t.epochs} epochs x {t.views_per_epoch} views "
           f"(L2G: x {params.l2g.epochs_factor})")
@@ -81,7 +81,7 @@ def main() -> None:
         d, f, b, total, cpu = np.median(np.asarray(rows), axis=0)
         fastest = np.asarray(rows)[:, 3].min()
         print(f"{run:<18} {d:7.3f} {f:7.3f} {b:9.3f} {total:7.3f} {fastest:6.3f} {cpu:6.3f} "
-              f"{total * steps * (params.l2g.epochs_factor if conf['method'] == 'l2g' else 1) / 60:13.1f}")
+              f"{total * steps * epochs_factor(params, conf['method']) / 60:13.1f}")
         if args.profile:
             from torch.profiler import profile
             with profile() as prof:

@@ -267,6 +267,12 @@ def split_validation(train_shapes: list[str], n_val: int, seed: int) -> tuple[li
     return [s for s in shapes if s not in val], sorted(val)
 
 
+def epochs_factor(params: Params, method: str) -> int:
+    """How many times `train.epochs` a method trains (and `lr_halve_every` scales): an L2G
+    step costs about half a GPNet step, so L2G gets `l2g.epochs_factor` in a similar budget."""
+    return params.l2g.epochs_factor if method == "l2g" else 1
+
+
 def run_configuration(params: Params, run: str, data_root: str | Path, encoder_path: str | Path,
                       checkpoint: str | Path, progress: bool = True, on_epoch=None):
     """Train one entry of `train.configurations` on the benchmark; returns (model, history)."""
@@ -287,9 +293,7 @@ def run_configuration(params: Params, run: str, data_root: str | Path, encoder_p
         val_set = None
     torch.manual_seed(params.seed)
     model = build_model(configuration, params, encoder_path)
-    # An L2G step costs about half a GPNet step, so L2G gets `l2g.epochs_factor` times the
-    # epochs (same schedule shape: the halving period scales with it) in a similar budget.
-    factor = params.l2g.epochs_factor if configuration["method"] == "l2g" else 1
+    factor = epochs_factor(params, configuration["method"])
     history = train(model, configuration["method"], train_set, val_set, epochs=t.epochs * factor,
                     views_per_epoch=t.views_per_epoch, lr=t.lr, weight_decay=t.weight_decay,
                     lr_halve_every=t.lr_halve_every * factor, seed=params.seed, checkpoint=checkpoint,

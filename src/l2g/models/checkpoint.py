@@ -59,7 +59,12 @@ def load(path: str | os.PathLike, kind: str, build: Callable[[dict], nn.Module],
     ValueError when the file is not a ``kind`` checkpoint, its config differs from
     ``expected_config`` on a key given there, or the weights do not fit.
     """
-    payload = read(path, map_location)
+    return from_payload(read(path, map_location), path, kind, build, map_location, expected_config)
+
+
+def from_payload(payload: dict, path: str | os.PathLike, kind: str, build: Callable[[dict], nn.Module],
+                 map_location="cpu", expected_config: dict | None = None) -> tuple[nn.Module, dict]:
+    """:func:`load` on a payload already :func:`read` from ``path`` (named in errors)."""
     if payload["kind"] != kind:
         raise ValueError(f"{path} is not a {kind} checkpoint (kind={payload['kind']!r})")
     config = payload.get("config")

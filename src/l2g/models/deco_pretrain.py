@@ -295,11 +295,12 @@ def load_encoder(path, map_location="cpu") -> PointEncoder:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"encoder checkpoint not found: {path}")
-    name = (checkpoint.read(path, map_location).get("extra") or {}).get("name")
+    payload = checkpoint.read(path, map_location)
+    name = (payload.get("extra") or {}).get("name")
     if name not in ENCODERS:
         raise ValueError(f"{path} is not an l2g encoder checkpoint (encoder name {name!r})")
-    encoder, _ = checkpoint.load(path, CHECKPOINT_KIND, lambda config: ENCODERS[name](**config),
-                                 map_location)
+    encoder, _ = checkpoint.from_payload(payload, path, CHECKPOINT_KIND,
+                                         lambda config: ENCODERS[name](**config), map_location)
     return encoder.eval()
 
 

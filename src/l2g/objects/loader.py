@@ -218,7 +218,7 @@ def load_object_folder(folder) -> dict[str, pathlib.Path]:
         old = found.get(f.stem)
         if old is None or OBJECT_EXTENSIONS.index(ext) < OBJECT_EXTENSIONS.index(old.suffix.lower()):
             found[f.stem] = f
-    parts = [stem for stem in found if stem.endswith("_vhacd") and stem[:-len("_vhacd")] in found]
+    parts = {stem for stem in found if stem.endswith("_vhacd") and stem[:-len("_vhacd")] in found}
     return {stem: f for stem, f in sorted(found.items()) if stem not in parts}
 
 
