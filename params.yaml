@@ -1,6 +1,7 @@
 # Parameters of the study.  The groups below are the `default` scale (what `dvc repro`
-# runs: the whole study on a 2-core CPU in under an hour); `scales:` lists what the
-# `smoke` (tests, seconds) and `paper` (the thesis' scale, for a GPU) scales change.
+# runs: the whole study on a 2-core CPU, about 1 h 40 min; stage times in the README);
+# `scales:` lists what the `smoke` (tests, seconds) and `paper` (the thesis' scale, for
+# a GPU) scales change.
 # Switch scale in one line:   dvc exp run -S scale=smoke     (or edit `scale:` below)
 # Every key is checked by src/l2g/config.py: a typo fails at once, naming the key.
 scale: default

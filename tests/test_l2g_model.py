@@ -436,6 +436,21 @@ def test_checkpoint_round_trip(tmp_path, batch):
     assert loaded2.config["classifier_variant"]
 
 
+def test_load_model_reads_the_file_once_and_gives_the_same_model(tmp_path, monkeypatch):
+    from l2g.train import load_model
+    model = confident_model()
+    path = save_checkpoint(model, tmp_path / "l2g.pt", extra={"epoch": 1})
+    reads = []
+    original = torch.load
+    monkeypatch.setattr(torch, "load", lambda *a, **k: reads.append(a[0]) or original(*a, **k))
+    loaded, extra = load_model(path)
+    assert len(reads) == 1 and extra == {"epoch": 1}
+    cloud = make_cloud(300, seed=5)
+    a, b = model.predict(cloud), loaded.predict(cloud)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+
+
 def test_bad_checkpoints(tmp_path):
     with pytest.raises(ValueError, match="not found"):
         load_checkpoint(tmp_path / "missing.pt")

@@ -77,6 +77,36 @@ def test_stage_shows_progress_real_warnings_and_its_summary_and_nothing_else(tmp
     assert summary_line(executed) == "3 things" and (tmp_path / "reports/notebooks/stage.html").is_file()
 
 
+def test_kernel_is_not_interrupted_on_shutdown_but_still_on_request():
+    """jupyter_client sends SIGINT before every shutdown request, which made a finished
+    stage's kernel log 'KeyboardInterrupt caught in kernel'; the stage kernel skips it."""
+    import asyncio
+    import signal
+
+    from l2g.pipeline import _engine
+
+    async def signals_sent():
+        km = _engine().kernel_manager_class(kernel_name="python3")
+        sent = []
+        original = km._async_signal_kernel
+
+        async def record(signum):
+            sent.append(signum)
+            await original(signum)
+
+        km._async_signal_kernel = record
+        await km.start_kernel()
+        try:
+            await km._async_interrupt_kernel()       # an interrupt asked for: delivered
+            before_shutdown = list(sent)
+        finally:
+            await km.shutdown_kernel()
+        return before_shutdown, sent
+
+    before_shutdown, sent = asyncio.run(signals_sent())
+    assert before_shutdown == [signal.SIGINT] and sent == [signal.SIGINT]
+
+
 def _copy_repository(dest: Path) -> None:
     files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, check=True,
                            capture_output=True, text=True).stdout.split("\n")

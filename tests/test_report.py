@@ -5,6 +5,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 
 from l2g import report as R
 from l2g.config import load_params
@@ -182,7 +183,6 @@ def test_gpnet_without_nms_simulates_only_new_grasps_up_to_the_cap(monkeypatch):
     centers = [[0.01 * i, 0, 0.02] for i in range(150)]
     scores = np.linspace(0.99, 0.5, 150)
     nms_run = [_record(centers[:1], scores[:1], status=[0])]
-    monkeypatch.setattr(E, "predict_views", lambda *a, **k: [_record(centers, scores)])
     simulated = []
 
     def fake_simulate(records, object_dir, workers=1, progress=True):
@@ -192,8 +192,44 @@ def test_gpnet_without_nms_simulates_only_new_grasps_up_to_the_cap(monkeypatch):
             r["sim_success"] = r["status"] == 0
 
     monkeypatch.setattr(E, "simulate_records", fake_simulate)
-    params = load_params(ROOT / "params.yaml", "smoke")
-    (out,) = E.without_nms(None, None, ["a"], nms_run, "objects", params, progress=False)
+    (out,) = E.without_nms([_record(centers, scores)], nms_run, "objects", progress=False)
     assert len(out["centers"]) == E.NO_NMS_CAP and simulated == [E.NO_NMS_CAP - 1]
     assert out["status"][0] == 0 and (out["status"][1:] == 3).all()
     assert out["sim_success"].sum() == 1
+
+
+def test_gpnet_evaluation_runs_the_network_once_and_its_nms_gives_predicts_grasps():
+    """predict_gpnet_views: one predict(nms=False) per view, then the checkpoint's NMS;
+    the result equals predict() with NMS, field for field, and the NMS time is counted."""
+    import l2g.evaluate as E
+    from test_gpnet_model import SMALL, cylinder_view
+    from l2g.data.views import sample_points
+    from l2g.models.gpnet import GPNet
+
+    torch.manual_seed(0)
+    cloud, _ = cylinder_view(n=250)
+    model = GPNet(**SMALL, nms_dist=0.02, nms_angle=0.5)     # not GPNet's defaults
+    with torch.no_grad():          # let every proposal and grasp through the classifiers
+        model.prop_head[-1][-1].bias.fill_(20.0)
+        model.cls_head[-1][-1].bias.fill_(20.0)
+    calls = []
+    original = model.predict
+    model.predict = lambda *a, **k: calls.append(k) or original(*a, **k)
+
+    class Data:
+        def cloud(self, shape, view):
+            return cloud
+
+        def num_views(self, shape):
+            return 2
+
+    after, before = E.predict_gpnet_views(model, Data(), ["a", "b"], 2, 200, seed=3, progress=False)
+    assert len(calls) == 4 and all(k == {"nms": False} for k in calls)
+    assert len(after) == len(before) == 4
+    for a, b in zip(after, before):
+        points = sample_points(cloud, 200, np.random.default_rng([3, a["view"]]))
+        expected = original(points)
+        assert 0 < len(a["scores"]) < len(b["scores"]) == expected["n_before_nms"]
+        for key in ("centers", "quaternions", "widths", "contacts", "scores"):
+            np.testing.assert_array_equal(a[key], expected[key])
+        assert a["seconds"] >= b["seconds"] > 0

@@ -59,6 +59,9 @@ def test_meshcat_page_stops_its_server_and_is_self_contained(tmp_path):
     assert after <= before, "meshcat's server outlived the page"
     html = page.read_text()
     assert "two objects" in html and "MeshCat.Viewer" in html and "127.0.0.1" not in html
+    # the same scene gives the same page, byte for byte (meshcat's own names are time-based)
+    again = viz.write_meshcat_html(_items(2), tmp_path / "again.html", title="two objects")
+    assert again.read_bytes() == page.read_bytes()
 
 
 @needs_chromium

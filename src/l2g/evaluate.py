@@ -16,6 +16,11 @@ per-view rows of every variant (column ``variant``; empty views there score 0, w
   grasps (statuses reused, nothing resimulated);
 * ``without_nms_top100`` (GPNet): GPNet's grasps before NMS, cut to the best
   ``NO_NMS_CAP`` per view and simulated (grasps already simulated are reused).
+
+GPNet's network runs once per view: ``predict(nms=False)`` gives the grasps before NMS
+(sorted by score), and its NMS (:func:`nms_records`, the thresholds in its checkpoint)
+is applied to them after, the same grasps ``predict()`` returns; the NMS time is added
+to the view's ``seconds``.
 """
 from __future__ import annotations
 
@@ -125,14 +130,35 @@ def _subset(record: dict, idx: np.ndarray) -> dict:
     return {k: (v[idx] if isinstance(v, np.ndarray) and v.ndim and len(v) == n else v) for k, v in record.items()}
 
 
-def with_nms(records: list[dict]) -> list[dict]:
-    """L2G's simulated records after GPNet's NMS (GPNet's thresholds); statuses are reused."""
+def nms_records(records: list[dict], timed: bool = False, **thresholds) -> list[dict]:
+    """Records (sorted by score) after GPNet's NMS (:func:`l2g.models.gpnet.grasp_nms`;
+    ``thresholds``: its ``dist`` / ``angle``, GPNet's by default), in score order; every
+    per-grasp field (statuses too) is cut alike.  ``timed`` adds the NMS time to each
+    record's ``seconds``."""
     from l2g.models.gpnet import grasp_nms
     out = []
     for r in records:
-        kept = grasp_nms(r["centers"], r["quaternions"], r["scores"])
-        out.append(_subset(r, np.sort(kept)))      # the records are sorted by score: keep that order
+        t0 = time.perf_counter()
+        kept = grasp_nms(r["centers"], r["quaternions"], r["scores"], **thresholds)
+        sub = _subset(r, np.sort(kept))      # the records are sorted by score: keep that order
+        if timed:
+            sub["seconds"] = r["seconds"] + time.perf_counter() - t0
+        out.append(sub)
     return out
+
+
+def with_nms(records: list[dict]) -> list[dict]:
+    """L2G's simulated records after GPNet's NMS (GPNet's thresholds); statuses are reused."""
+    return nms_records(records)
+
+
+def predict_gpnet_views(model, data: GPNetData, shapes: list[str], views: int, n_points: int, seed: int,
+                        progress: bool = True) -> tuple[list[dict], list[dict]]:
+    """(records after NMS, records before NMS) of a GPNet model, one network pass per view:
+    the NMS records are the grasps ``model.predict()`` returns, timed with their NMS."""
+    before = predict_views(model, data, shapes, views, n_points, seed, progress, nms=False)
+    cfg = model.config
+    return nms_records(before, timed=True, dist=cfg["nms_dist"], angle=cfg["nms_angle"]), before
 
 
 def _grasp_key(record: dict, center, quat) -> tuple:
@@ -140,16 +166,14 @@ def _grasp_key(record: dict, center, quat) -> tuple:
             np.asarray(quat, np.float64).tobytes())
 
 
-def without_nms(model, data: GPNetData, shapes: list[str], simulated: list[dict], object_dir, params,
+def without_nms(before: list[dict], simulated: list[dict], object_dir, workers: int = 1,
                 progress: bool = True, cap: int = NO_NMS_CAP) -> list[dict]:
-    """GPNet's grasps before NMS, the best `cap` per view, simulated; grasps already simulated
-    in `simulated` (the NMS run on the same views) keep their status."""
-    e = params.evaluate
-    records = predict_views(model, data, shapes, e.views, e.n_points, params.seed, progress,
-                            desc="predicting without NMS", nms=False)
+    """GPNet's grasps before NMS (`before`, sorted by score), the best `cap` per view,
+    simulated; grasps already simulated in `simulated` (the NMS run on the same views)
+    keep their status."""
     known = {_grasp_key(r, c, q): st for r in simulated
              for c, q, st in zip(r["centers"], r["quaternions"], r["status"])}
-    records = [_subset(r, np.arange(min(cap, len(r["centers"])))) for r in records]
+    records = [_subset(r, np.arange(min(cap, len(r["centers"])))) for r in before]
     new = []
     for r in records:
         status = np.array([known.get(_grasp_key(r, c, q), -1) for c, q in zip(r["centers"], r["quaternions"])],
@@ -158,7 +182,7 @@ def without_nms(model, data: GPNetData, shapes: list[str], simulated: list[dict]
         todo = np.flatnonzero(status < 0)
         new.append(_subset(r, todo))
         r["_todo"] = todo
-    simulate_records(new, object_dir, workers=e.workers, progress=progress)
+    simulate_records(new, object_dir, workers=workers, progress=progress)
     for r, n in zip(records, new):
         r["status"][r.pop("_todo")] = n["status"]
         r["sim_success"] = r["status"] == 0
@@ -199,7 +223,11 @@ def evaluate_run(params, run: str, split: str, data_root: str | Path, progress: 
     model, _ = load_model(f"models/{run}.pt")
     e = params.evaluate
     object_dir = Path(data_root) / "objects"
-    records = predict_views(model, data, shapes, e.views, e.n_points, params.seed, progress)
+    gpnet = params.train.configurations[run]["method"] == "gpnet"
+    if gpnet:
+        records, before_nms = predict_gpnet_views(model, data, shapes, e.views, e.n_points, params.seed, progress)
+    else:
+        records = predict_views(model, data, shapes, e.views, e.n_points, params.seed, progress)
     simulate_records(records, object_dir, workers=e.workers, progress=progress)
     per_view, precision = score_records(records, data)
     Path("reports/eval").mkdir(parents=True, exist_ok=True)
@@ -207,11 +235,11 @@ def evaluate_run(params, run: str, split: str, data_root: str | Path, progress: 
     if split == "test":
         precision.to_csv(f"reports/eval/{run}_{split}_precision.csv", index=False, float_format="%.5g")
         rows = variant_rows(records, data, "headline") + variant_rows(records, data, "symmetric_rotation", True)
-        if params.train.configurations[run]["method"] == "l2g":
-            rows += variant_rows(with_nms(records), data, "with_gpnet_nms")
-        else:
-            rows += variant_rows(without_nms(model, data, shapes, records, object_dir, params, progress),
+        if gpnet:
+            rows += variant_rows(without_nms(before_nms, records, object_dir, e.workers, progress),
                                  data, f"without_nms_top{NO_NMS_CAP}")
+        else:
+            rows += variant_rows(with_nms(records), data, "with_gpnet_nms")
         pd.DataFrame(rows).to_csv(f"reports/eval/{run}_{split}_variants.csv", index=False, float_format="%.5g")
     save_records(records, f"data/eval/{run}_{split}.npz")
     return metrics.summarize(per_view), per_view, precision

@@ -45,8 +45,8 @@ class _Echo:
 
 
 def _engine():
-    """A papermill engine whose kernel uses IPC transport and gets KERNEL_SETUP, whose
-    client accepts the comm that dash (imported by open3d) opens to find a frontend, and
+    """A papermill engine whose kernel uses IPC transport, gets KERNEL_SETUP and is not
+    interrupted on shutdown (``Engine.kernel_manager_class``), whose client accepts the comm that dash (imported by open3d) opens to find a frontend, and
     which merges each cell's stream outputs (a progress bar is stored at its last state)."""
     from jupyter_client.manager import AsyncKernelManager
     from papermill.clientwrap import PapermillNotebookClient
@@ -66,6 +66,13 @@ def _engine():
             if getattr(self, "_socket_dir", None):
                 shutil.rmtree(self._socket_dir, ignore_errors=True)
 
+        async def _async_interrupt_kernel(self) -> None:
+            # jupyter_client sends SIGINT before every shutdown request; the kernel has
+            # finished the notebook by then, and the signal only makes it log
+            # "KeyboardInterrupt caught in kernel" (on stderr) when it lands mid-poll.
+            if not self.shutting_down:
+                await super()._async_interrupt_kernel()
+
     class Client(PapermillNotebookClient):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
@@ -81,6 +88,7 @@ def _engine():
                           extra_arguments=[f"--IPKernelApp.exec_lines={KERNEL_SETUP}"],
                           startup_timeout=60, coalesce_streams=True, **kwargs).execute()
 
+    Engine.kernel_manager_class = IPCKernelManager
     return Engine
 
 

@@ -81,10 +81,11 @@ def load_model(path: str | Path, map_location: str = "cpu"):
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: no such checkpoint")
-    kind = ckpt.read(path, map_location)["kind"]
+    payload = ckpt.read(path, map_location)
+    kind = payload["kind"]
     if kind not in _METHOD_MODULES:
         raise ValueError(f"{path}: not an l2g checkpoint (kind {kind!r})")
-    return method_module(kind).load_checkpoint(path, map_location=map_location)
+    return method_module(kind).load_checkpoint(path, map_location=map_location, payload=payload)
 
 
 def _mean_terms(rows: list[dict]) -> dict:

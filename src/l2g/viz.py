@@ -186,8 +186,17 @@ def write_meshcat_html(items: list[dict], path: str | Path, title: str | None = 
     """A self-contained meshcat page (no server needed to open it) of the items;
     `title` is shown over the scene's top left corner."""
     import html as html_lib
+    import itertools
+    import uuid
+    from unittest import mock
 
-    vis = meshcat_scene(items)
+    import meshcat.geometry  # noqa: F401  (its import-time defaults draw uuids too)
+
+    # meshcat names every geometry and material by a time-based uuid1, so the same
+    # scene would give another page on every run; numbered names keep it byte-stable.
+    numbers = itertools.count(1)
+    with mock.patch.object(uuid, "uuid1", lambda: uuid.UUID(int=next(numbers))):
+        vis = meshcat_scene(items)
     try:
         page = vis.static_html()
     finally:

@@ -71,13 +71,16 @@ def read(path: str | os.PathLike, map_location="cpu") -> dict:
 
 
 def load(path: str | os.PathLike, kind: str, build: Callable[[dict], nn.Module],
-         map_location="cpu", expected_config: dict | None = None) -> tuple[nn.Module, dict]:
+         map_location="cpu", expected_config: dict | None = None,
+         payload: dict | None = None) -> tuple[nn.Module, dict]:
     """Rebuild a ``kind`` model with ``build(config)`` and load its weights -> (model, extra).
 
+    ``payload``: the file's content when the caller has already :func:`read` it.
     ValueError when the file is not a ``kind`` checkpoint, its config differs from
     ``expected_config`` on a key given there, or the weights do not fit.
     """
-    return from_payload(read(path, map_location), path, kind, build, map_location, expected_config)
+    payload = read(path, map_location) if payload is None else payload
+    return from_payload(payload, path, kind, build, map_location, expected_config)
 
 
 def from_payload(payload: dict, path: str | os.PathLike, kind: str, build: Callable[[dict], nn.Module],

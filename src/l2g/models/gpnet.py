@@ -718,15 +718,16 @@ def save_checkpoint(model: GPNet, path, extra: dict | None = None) -> Path:
 
 
 def load_checkpoint(path, encoder_module: nn.Module | None = None,
-                    map_location="cpu") -> tuple[GPNet, dict]:
+                    map_location="cpu", payload: dict | None = None) -> tuple[GPNet, dict]:
     """(model, extra) from :func:`save_checkpoint`; ValueError on a bad file.
 
     ``encoder_module`` replaces the encoder that ``config["encoder"]`` would build
-    (its weights still come from the checkpoint).
+    (its weights still come from the checkpoint); ``payload``: the file already read
+    (:func:`l2g.models.checkpoint.read`).
     """
     return checkpoint.load(path, CHECKPOINT_KIND,
                            lambda config: GPNet(encoder_module=encoder_module, **config),
-                           map_location)
+                           map_location, payload=payload)
 
 
 # --------------------------------------------------------------------------- small helpers

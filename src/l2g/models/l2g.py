@@ -478,12 +478,13 @@ def save_checkpoint(model: L2G, path: str | os.PathLike, extra: dict | None = No
 
 
 def load_checkpoint(path: str | os.PathLike, map_location="cpu",
-                    expected_config: dict | None = None) -> tuple[L2G, dict]:
+                    expected_config: dict | None = None, payload: dict | None = None) -> tuple[L2G, dict]:
     """Rebuild an L2G model from :func:`save_checkpoint`'s file -> (model, extra).
 
-    Raises ``ValueError`` when the file is missing or unreadable, is not an L2G
-    checkpoint, its config differs from ``expected_config`` on any key given there,
-    or its weights do not fit the architecture its config describes.
+    ``payload``: the file already read (:func:`l2g.models.checkpoint.read`).  Raises
+    ``ValueError`` when the file is missing or unreadable, is not an L2G checkpoint,
+    its config differs from ``expected_config`` on any key given there, or its weights
+    do not fit the architecture its config describes.
     """
     return checkpoint.load(path, CHECKPOINT_KIND, lambda config: L2G(**config), map_location,
-                           expected_config)
+                           expected_config, payload)
