@@ -196,13 +196,31 @@ def test_nms_matches_brute_force(seed):
     scores = rng.uniform(0.5, 1.0, n).round(2)                       # with ties
     ref = nms_reference(centres, quats, scores, 0.04, math.pi / 3)
     assert 1 < len(ref) < n
-    assert grasp_nms(centres, quats, scores, 0.04, math.pi / 3).tolist() == ref
+    assert grasp_nms(centres, quats, scores, 0.04, math.pi / 3, offset=0.0).tolist() == ref
+    # by default on GPNet's protocol poses (midpoint + 15 mm along the gripper z)
+    posed = centres + 0.015 * g.quat_to_matrix(quats)[:, :, 2]
+    assert grasp_nms(centres, quats, scores, 0.04, math.pi / 3).tolist() == \
+        nms_reference(posed, quats, scores, 0.04, math.pi / 3)
     # exact boundary: distance equal to the threshold suppresses
     c2 = np.array([[0.0, 0, 0], [0.04, 0, 0], [0.0400001, 0, 0]])
     q2 = np.tile([1.0, 0, 0, 0], (3, 1))
     assert grasp_nms(c2[:2], q2[:2], [1.0, 0.9]).tolist() == [0]
     assert grasp_nms(c2[[0, 2]], q2[:2], [1.0, 0.9]).tolist() == [0, 1]
     assert grasp_nms(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros(0)).shape == (0,)
+
+
+def test_nms_suppresses_by_the_protocol_poses():
+    """Midpoints 4.5 cm apart (kept), grippers tilted +-25 deg about y towards each other
+    (50 deg apart, under pi/3): the poses 15 mm back are 4.5 - 3 sin 25 deg = 3.2 cm apart."""
+    def about_y(deg):
+        a = math.radians(deg) / 2
+        return [math.cos(a), 0, math.sin(a), 0]
+
+    centres = np.array([[0.0, 0, 0], [0.045, 0, 0]])
+    towards, apart = np.array([about_y(25), about_y(-25)]), np.array([about_y(-25), about_y(25)])
+    assert grasp_nms(centres, towards, [1.0, 0.9]).tolist() == [0]
+    assert grasp_nms(centres, towards, [1.0, 0.9], offset=0.0).tolist() == [0, 1]
+    assert grasp_nms(centres, apart, [1.0, 0.9]).tolist() == [0, 1]
 
 
 # --------------------------------------------------------------------------- loss, predict
@@ -262,9 +280,9 @@ def test_predict_outputs_are_valid():
     assert np.allclose(out["contacts"].mean(1), out["centers"], atol=1e-6)
     assert np.allclose(np.linalg.norm(out["contacts"][:, 1] - out["contacts"][:, 0], axis=1),
                        out["widths"], atol=1e-6)
-    # NMS leaves no pair that it would suppress
-    dist, ang = g.grasp_distance(out["centers"], out["quaternions"],
-                                 out["centers"], out["quaternions"])
+    # NMS leaves no pair that it would suppress (at the protocol poses, as GPNet's test.py)
+    posed = out["centers"] + 0.015 * g.quat_to_matrix(out["quaternions"])[:, :, 2]
+    dist, ang = g.grasp_distance(posed, out["quaternions"], posed, out["quaternions"])
     clash = (dist <= 0.04) & (ang <= math.pi / 3)
     np.fill_diagonal(clash, False)
     assert not clash.any()

@@ -32,6 +32,22 @@ def test_match_thresholds_and_gripper_symmetry():
     assert m.tolist() == [True, False, True, False, True]
 
 
+def quat_about_y(deg):
+    a = np.deg2rad(deg) / 2
+    return np.array([np.cos(a), 0, np.sin(a), 0])
+
+
+def test_match_compares_the_protocol_poses_as_gpnets_evaluator():
+    """Midpoints 3 cm apart, grippers tilted +-12 deg about y towards each other (24 deg
+    apart): their poses 15 mm back along z are 3 - 3 sin 12 deg = 2.38 cm apart, a match."""
+    gt_c, gt_q = np.zeros((1, 3)), quat_about_y(12)[None]
+    pred_c, pred_q = np.array([[0.03, 0, 0]]), quat_about_y(-12)[None]
+    assert M.match_matrix(pred_c, pred_q, gt_c, gt_q)[0, 0]
+    assert not M.match_matrix(pred_c, pred_q, gt_c, gt_q, offset=0.0)[0, 0]       # the midpoints: 3 cm
+    # tilted apart instead, the poses are 3 + 3 sin 12 deg apart: no match either way
+    assert not M.match_matrix(pred_c, quat_about_y(12)[None], gt_c, quat_about_y(-12)[None])[0, 0]
+
+
 def test_view_metrics_hand_case():
     # Ten sorted predictions: the first three match ground truth 0, the fifth matches gt 1.
     gt_c = np.array([[0, 0, 0], [0.1, 0, 0], [0.2, 0, 0]])

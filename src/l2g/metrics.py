@@ -6,7 +6,8 @@ centre z > 0), sorted by score, and cut to the top k % (k in 10, 30, 50, 100: th
 grasps (k in 1, 5, 10: columns ``k1, k5, k10``; fewer when the view has fewer).  Then:
 
 * rule-based success: the fraction of the top k within 2.5 cm (centre) and 30 deg
-  (rotation) of some positive ground-truth grasp;
+  (rotation) of some positive ground-truth grasp (centres compared at GPNet's protocol
+  pose, 15 mm back along the gripper z, as its evaluator compares them);
 * coverage: the fraction of positive ground-truth grasps matched, with the same
   thresholds, by at least one grasp of the top k;
 * simulation success: the fraction of the top k that the simulator scores 0.
@@ -57,12 +58,24 @@ def filter_predictions(grasps: dict, score_threshold: float = 0.5, max_width: fl
             for k, v in grasps.items()}
 
 
-def match_matrix(pred_centers, pred_quats, gt_centers, gt_quats, symmetric: bool = True) -> np.ndarray:
+def match_matrix(pred_centers, pred_quats, gt_centers, gt_quats, symmetric: bool = True,
+                 offset: float | None = None) -> np.ndarray:
     """(P, G) bool: prediction p is within the rule thresholds of ground truth g
-    (``symmetric``: the rotation distance allows the gripper's half turn)."""
+    (``symmetric``: the rotation distance allows the gripper's half turn).
+
+    Centres are contact midpoints; the distance is taken between the grasps' protocol
+    poses (midpoint + ``offset`` along each gripper's z; None: GPNet's 15 mm), as GPNet's
+    evaluator does: its ``test.py`` saves predictions moved so, and its annotation
+    centres are those poses.  Two grasps of different approach directions are that much
+    nearer or farther apart than their midpoints.
+    """
+    from l2g.sim.protocol import PROTOCOL_OFFSET, protocol_pose
+
     if len(pred_centers) == 0 or len(gt_centers) == 0:
         return np.zeros((len(pred_centers), len(gt_centers)), dtype=bool)
-    dist, ang = grasp_distance(pred_centers, pred_quats, gt_centers, gt_quats, symmetric=symmetric)
+    offset = PROTOCOL_OFFSET if offset is None else offset
+    dist, ang = grasp_distance(protocol_pose(pred_centers, pred_quats, offset), pred_quats,
+                               protocol_pose(gt_centers, gt_quats, offset), gt_quats, symmetric=symmetric)
     return (dist < RULE_DISTANCE) & (ang < RULE_ANGLE)
 
 
