@@ -46,8 +46,9 @@ class _Echo:
 
 def _engine():
     """A papermill engine whose kernel uses IPC transport, gets KERNEL_SETUP and is not
-    interrupted on shutdown (``Engine.kernel_manager_class``), whose client accepts the comm that dash (imported by open3d) opens to find a frontend, and
-    which merges each cell's stream outputs (a progress bar is stored at its last state)."""
+    interrupted on shutdown (``Engine.kernel_manager_class``), whose client accepts the
+    comm that dash (imported by open3d) opens to find a frontend, and which merges each
+    cell's stream outputs (a progress bar is stored at its last state)."""
     from jupyter_client.manager import AsyncKernelManager
     from papermill.clientwrap import PapermillNotebookClient
     from papermill.engines import NBClientEngine
