@@ -1,5 +1,5 @@
 # Parameters of the study.  The groups below are the `default` scale (what `dvc repro`
-# runs: the whole study on a 2-core CPU, about 1 h 40 min; stage times in the README);
+# runs: the whole study on a 2-core CPU, about 1 h 30 min; stage times in the README);
 # `scales:` lists what the `smoke` (tests, seconds) and `paper` (the thesis' scale, for
 # a GPU) scales change.
 # Switch scale in one line:   dvc exp run -S scale=smoke     (or edit `scale:` below)
@@ -53,7 +53,8 @@ train:
   # 1024 points, 2 threads): L2G-DeCo ~0.23-0.26 s (faithful w_avg convs and heads),
   # GPNet ~0.50 s at 2000 proposals (0.42 s at 1000, 0.60 s at 4000).  GPNet: 12 x 100 =
   # 1200 steps, ~11 min per run; L2G: l2g.epochs_factor x that (3600 steps, ~17 min), plus
-  # ~3 s / ~8 s of validation per epoch: ~57 min for the four runs.  A 10x learning rate
+  # 12 validations per run (every epochs_factor epochs; ~3 s L2G, ~8 s GPNet each): ~57 min
+  # for the four runs.  A 10x learning rate
   # halved every quarter of the run (the last fifth runs at 1/8 of it); the sampler
   # temperature on its own clock (temperature_lr, never halved): sigma reaches its floor
   # (0.01) after ~300-600 steps, well before the last fifth (the original: epoch ~60 of 500).

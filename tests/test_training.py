@@ -141,6 +141,24 @@ def test_gpnet_validation_leaves_the_training_draws_alone(tiny_data, tmp_path):
     np.testing.assert_allclose(validated["val_total"].iloc[0], validated["val_total"].iloc[1], rtol=1e-6)
 
 
+def test_validation_every_few_epochs_changes_nothing_trained(tiny_data, tmp_path):
+    """`val_every` thins the validation points (always keeping the last epoch's) and
+    leaves the training itself, losses and weights, exactly as with every-epoch validation."""
+    ds = ViewDataset(tiny_data, tiny_data.train_shapes, n_points=128, cls_grasps=32, progress=False)
+    val = ViewDataset(tiny_data, tiny_data.train_shapes[:1], n_points=128, cls_grasps=32, progress=False)
+    kw = dict(epochs=5, views_per_epoch=2, lr=1e-3, weight_decay=0.0, lr_halve_every=2, seed=0,
+              progress=False)
+    every, sparse = _model(), _model()
+    h1 = train(every, "l2g", ds, val, checkpoint=tmp_path / "a.pt", **kw)
+    h2 = train(sparse, "l2g", ds, val, checkpoint=tmp_path / "b.pt", val_every=2, **kw)
+    assert h1["val_total"].notna().all()
+    assert h2["val_total"].notna().tolist() == [False, True, False, True, True]
+    np.testing.assert_array_equal(h1["train_total"], h2["train_total"])
+    np.testing.assert_array_equal(h1["val_total"][[1, 3, 4]], h2["val_total"][[1, 3, 4]])
+    for (k, v), w in zip(every.state_dict().items(), sparse.state_dict().values()):
+        assert torch.equal(v, w), k
+
+
 def test_temperature_has_its_own_clock(tiny_data, tmp_path):
     ds = ViewDataset(tiny_data, tiny_data.train_shapes, n_points=128, cls_grasps=32, progress=False)
     kw = dict(views_per_epoch=3, weight_decay=0.0, lr_halve_every=1, seed=0, progress=False)
@@ -166,3 +184,11 @@ def test_device_auto_and_the_convergence_summary():
     c = convergence(h).set_index("curve")
     assert abs(c.loc["train_bce", "change"]) < 1e-9                # flat over the last fifth
     assert c.loc["train_cls_recall", "change"] == pytest.approx(0.6 / 19 * 3, rel=1e-6)
+    # a curve validated every third epoch: the fit uses the epochs that have a value
+    h["val_bce"] = np.where(epochs % 3 == 0, 0.1 * epochs, np.nan)
+    v = convergence(h, ["val_bce"]).set_index("curve")
+    assert v.loc["val_bce", "change"] == pytest.approx(0.1 * (18 - 18), abs=1e-12)   # only epoch 18
+    h["val_bce"] = np.where((epochs % 2 == 0) | (epochs == 17), 0.1 * epochs, np.nan)
+    v = convergence(h, ["val_bce"]).set_index("curve")
+    assert v.loc["val_bce", "change"] == pytest.approx(0.1 * (20 - 17))
+    assert v.loc["val_bce", "mean"] == pytest.approx(0.1 * np.mean([17, 18, 20]))

@@ -147,14 +147,17 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
           views_per_epoch: int, lr: float, weight_decay: float, lr_halve_every: int, seed: int,
           checkpoint: str | Path, progress: bool = True, fingerprint: dict | None = None,
           on_epoch: Callable[[pd.DataFrame], None] | None = None,
-          temperature_lr: float | None = None, device: str | torch.device = "cpu") -> pd.DataFrame:
+          temperature_lr: float | None = None, device: str | torch.device = "cpu",
+          val_every: int = 1) -> pd.DataFrame:
     """Train `model` and write its checkpoint; returns the per-epoch history.
 
     `fingerprint` (everything the run depends on) is stored with the resume state; a
     resume file with another fingerprint is discarded, so a changed run never continues
     an old one.  It also goes into the final checkpoint (e.g. the training point count).
     `temperature_lr` gives L2G's temperature its own, never halved, rate (None: the
-    main rate and schedule).
+    main rate and schedule).  `val_set` is validated after every `val_every`-th epoch and
+    after the last (the history's ``val_`` columns are NaN in between); validation draws
+    from its own generators, so it never changes what is trained.
     """
     fingerprint = dict(fingerprint or {}, epochs=epochs, views_per_epoch=views_per_epoch, lr=lr,
                        weight_decay=weight_decay, lr_halve_every=lr_halve_every, seed=seed,
@@ -207,7 +210,7 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
         record = {"epoch": epoch + 1, "lr": optimizer.param_groups[0]["lr"],
                   "seconds": time.perf_counter() - t0,
                   **{f"train_{k}": v for k, v in _mean_terms(rows).items()}}
-        if val_set is not None:
+        if val_set is not None and ((epoch + 1) % max(val_every, 1) == 0 or epoch + 1 == epochs):
             record.update({f"val_{k}": v for k, v in validate(model, val_set, seed).items()})
         scheduler.step()
         history.append(record)
@@ -235,17 +238,18 @@ def convergence(history: pd.DataFrame, columns=("train_bce", "train_cls_recall",
     """Change of each logged curve over the last fifth of training (flat = converged).
 
     One row per column present: its mean over the last fifth, the change between the
-    first and the last epoch of that fifth (least-squares slope x span) and that change
+    first and the last epoch of that fifth with a value (validation may skip epochs) (least-squares slope x span) and that change
     relative to the mean.
     """
     n = len(history)
     tail = history.iloc[n - max(2, n // 5):] if n >= 2 else history
     rows = []
     for col in columns:
-        if col not in tail or tail[col].isna().all():
+        points = tail[["epoch", col]].dropna() if col in tail else tail.iloc[:0]
+        if not len(points):       # absent, or not validated in the last fifth
             continue
-        y = tail[col].to_numpy(float)
-        x = tail["epoch"].to_numpy(float)
+        y = points[col].to_numpy(float)
+        x = points["epoch"].to_numpy(float)
         slope = np.polyfit(x, y, 1)[0] if len(y) > 1 else 0.0
         change = slope * (x[-1] - x[0])
         rows.append({"curve": col, "mean": float(np.mean(y)), "change": float(change),
@@ -277,7 +281,11 @@ def epochs_factor(params: Params, method: str) -> int:
 
 def run_configuration(params: Params, run: str, data_root: str | Path, encoder_path: str | Path,
                       checkpoint: str | Path, progress: bool = True, on_epoch=None):
-    """Train one entry of `train.configurations` on the benchmark; returns (model, history)."""
+    """Train one entry of `train.configurations` on the benchmark; returns (model, history).
+
+    Validation runs every `epochs_factor` epochs, so every method gets `train.epochs`
+    validation points, one per `epochs_factor x views_per_epoch` training views.
+    """
     from l2g.data.layout import GPNetData
 
     t = params.train
@@ -300,7 +308,7 @@ def run_configuration(params: Params, run: str, data_root: str | Path, encoder_p
                     views_per_epoch=t.views_per_epoch, lr=t.lr, weight_decay=t.weight_decay,
                     lr_halve_every=t.lr_halve_every * factor, seed=params.seed, checkpoint=checkpoint,
                     progress=progress, on_epoch=on_epoch, temperature_lr=t.temperature_lr,
-                    device=t.device, fingerprint={
+                    device=t.device, val_every=factor, fingerprint={
                         "run": run, "configuration": configuration, "n_points": t.n_points,
                         "cls_grasps": t.cls_grasps, "cls_positive_ratio": t.cls_positive_ratio,
                         "model": dict(getattr(model, "config", {})), "train_shapes": train_shapes})
