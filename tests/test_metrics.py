@@ -102,6 +102,22 @@ def test_precision_coverage_thresholds():
     assert pc["coverage"].tolist() == [1.0, 0.5]
 
 
+def test_precision_per_object_weighs_objects_equally():
+    """Object a: 3 kept grasps, all failing; object b (two views): 1 succeeding.  Pooled
+    precision is 1 / 4, the mean over objects (0 + 1) / 2; at 0.85 only a's 0.9 is kept."""
+    no_gt = np.zeros((1, 0), bool)
+    views = [{"shape": "a", "scores": np.array([0.9, 0.8, 0.8]), "sim_success": np.zeros(3, bool),
+              "matches": np.zeros((3, 0), bool)},
+             {"shape": "b", "scores": np.array([0.7]), "sim_success": np.array([True]), "matches": no_gt},
+             {"shape": "b", "scores": np.array([0.4]), "sim_success": np.array([True]), "matches": no_gt}]
+    pc = M.precision_coverage(views, thresholds=[0.5, 0.85, 0.95]).set_index("threshold")
+    assert pc.loc[0.5, "precision"] == pytest.approx(0.25)
+    assert pc.loc[0.5, "precision_per_object"] == pytest.approx(0.5)
+    assert pc["objects"].tolist() == [2, 1, 0]
+    assert pc.loc[0.85, "precision_per_object"] == 0.0
+    assert np.isnan(pc.loc[0.95, "precision_per_object"]) and np.isnan(pc.loc[0.95, "precision"])
+
+
 def test_shape_without_ground_truth_has_no_rule_metrics_but_simulation_counts():
     out = M.view_metrics(np.zeros((2, 3)), np.tile(IDENTITY, (2, 1)), np.array([True, False]),
                          np.zeros((0, 3)), np.zeros((0, 4)))

@@ -109,7 +109,8 @@ def score_records(records: list[dict], data: GPNetData, symmetric: bool = HEADLI
         m = metrics.view_metrics(r["centers"], r["quaternions"], r["sim_success"], gt_c, gt_q,
                                  empty_as_zero=False, matches=matches)
         rows += metrics.view_rows(r["shape"], r["view"], m)
-        pc_views.append({"scores": r["scores"], "sim_success": r["sim_success"], "matches": matches})
+        pc_views.append({"scores": r["scores"], "sim_success": r["sim_success"], "matches": matches,
+                         "shape": r["shape"]})
     return pd.DataFrame(rows), metrics.precision_coverage(pc_views)
 
 

@@ -133,19 +133,31 @@ def view_rows(shape: str, view: int, metrics: dict, counts: bool = False, **labe
 
 
 def precision_coverage(views: list[dict], thresholds=None) -> pd.DataFrame:
-    """Precision (simulation success, pooled) and coverage (averaged over views) of the
+    """Precision (simulation success) and coverage (averaged over views) of the
     predictions scoring at least each threshold.
 
-    `views`: one dict per evaluated view with `scores` (P,), `sim_success` (P,) bool and
-    `matches` (P, G) bool against the view's shape's G positive ground-truth grasps.
+    `views`: one dict per evaluated view with `scores` (P,), `sim_success` (P,) bool,
+    `matches` (P, G) bool against the view's shape's G positive ground-truth grasps and
+    optionally `shape` (views of one shape are one object; default: each view its own).
+    ``precision`` pools every kept grasp, as the originals' curves do, so objects with
+    many kept grasps weigh more; ``precision_per_object`` is the mean of each object's
+    own precision over the ``objects`` that keep a grasp.
     """
     thresholds = np.linspace(0.5, 0.95, 10) if thresholds is None else np.asarray(thresholds)
+    shapes = [v.get("shape", i) for i, v in enumerate(views)]
     rows = []
     for t in thresholds:
         kept = [v["scores"] >= t for v in views]
         n = int(sum(k.sum() for k in kept))
         hits = sum(int(v["sim_success"][k].sum()) for v, k in zip(views, kept))
         cov = [v["matches"][k].any(axis=0).mean() for v, k in zip(views, kept) if v["matches"].shape[1]]
+        per_object: dict = {}
+        for shape, v, k in zip(shapes, views, kept):
+            h, c = per_object.get(shape, (0, 0))
+            per_object[shape] = (h + int(v["sim_success"][k].sum()), c + int(k.sum()))
+        object_precision = [h / c for h, c in per_object.values() if c]
         rows.append({"threshold": float(t), "n": n, "precision": hits / n if n else np.nan,
-                     "coverage": float(np.mean(cov)) if cov else np.nan})
+                     "coverage": float(np.mean(cov)) if cov else np.nan,
+                     "objects": len(object_precision),
+                     "precision_per_object": float(np.mean(object_precision)) if object_precision else np.nan})
     return pd.DataFrame(rows)

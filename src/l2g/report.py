@@ -455,16 +455,25 @@ def build_report(params, data_root, out_dir: str | Path = "reports") -> dict:
 
 
 def plot_precision_coverage(params, out_dir: str | Path = "reports/figures"):
+    """Precision against coverage, and precision against the score threshold: pooled over
+    all kept grasps (solid) and averaged over objects (dashed, where the CSV has it)."""
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(5, 3.5))
+    fig, (ax, by_score) = plt.subplots(1, 2, figsize=(10, 3.5))
     for run in dict.fromkeys([*TABLE_5_1_RUNS, *TABLE_5_4_RUNS]):
         path = EVAL_DIR / f"{run}_test_precision.csv"
         if path.is_file():
             pc = pd.read_csv(path)
-            ax.plot(pc["coverage"], pc["precision"], marker="o", markersize=3, label=run)
+            line, = ax.plot(pc["coverage"], pc["precision"], marker="o", markersize=3, label=run)
+            by_score.plot(pc["threshold"], pc["precision"], marker="o", markersize=3, color=line.get_color())
+            if "precision_per_object" in pc:
+                by_score.plot(pc["threshold"], pc["precision_per_object"], linestyle="--",
+                              color=line.get_color())
     ax.set_xlabel("coverage"); ax.set_ylabel("precision (simulation success)")
     ax.set_title("precision vs coverage over score thresholds 0.5-0.95", fontsize=9)
-    ax.legend(fontsize=8); fig.tight_layout()
+    ax.legend(fontsize=8)
+    by_score.set_xlabel("score threshold"); by_score.set_ylabel("precision (simulation success)")
+    by_score.set_title("solid: pooled over grasps; dashed: mean over objects", fontsize=9)
+    fig.tight_layout()
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     fig.savefig(Path(out_dir) / "precision_coverage.png", dpi=110)
     return fig
