@@ -187,7 +187,8 @@ def test_device_auto_and_the_convergence_summary():
     # a curve validated every third epoch: the fit uses the epochs that have a value
     h["val_bce"] = np.where(epochs % 3 == 0, 0.1 * epochs, np.nan)
     v = convergence(h, ["val_bce"]).set_index("curve")
-    assert v.loc["val_bce", "change"] == pytest.approx(0.1 * (18 - 18), abs=1e-12)   # only epoch 18
+    assert v.loc["val_bce", "change"] == 0.0        # one point in the last fifth (epoch 18): no slope
+    assert v.loc["val_bce", "mean"] == pytest.approx(1.8)
     h["val_bce"] = np.where((epochs % 2 == 0) | (epochs == 17), 0.1 * epochs, np.nan)
     v = convergence(h, ["val_bce"]).set_index("curve")
     assert v.loc["val_bce", "change"] == pytest.approx(0.1 * (20 - 17))

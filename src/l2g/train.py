@@ -238,8 +238,8 @@ def convergence(history: pd.DataFrame, columns=("train_bce", "train_cls_recall",
     """Change of each logged curve over the last fifth of training (flat = converged).
 
     One row per column present: its mean over the last fifth, the change between the
-    first and the last epoch of that fifth with a value (validation may skip epochs) (least-squares slope x span) and that change
-    relative to the mean.
+    first and the last epoch of that fifth that have a value (validation may skip
+    epochs; least-squares slope x span) and that change relative to the mean.
     """
     n = len(history)
     tail = history.iloc[n - max(2, n // 5):] if n >= 2 else history
