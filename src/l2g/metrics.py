@@ -144,18 +144,17 @@ def precision_coverage(views: list[dict], thresholds=None) -> pd.DataFrame:
     own precision over the ``objects`` that keep a grasp.
     """
     thresholds = np.linspace(0.5, 0.95, 10) if thresholds is None else np.asarray(thresholds)
-    shapes = [v.get("shape", i) for i, v in enumerate(views)]
+    shapes = pd.Series([v.get("shape", i) for i, v in enumerate(views)])
     rows = []
     for t in thresholds:
         kept = [v["scores"] >= t for v in views]
-        n = int(sum(k.sum() for k in kept))
-        hits = sum(int(v["sim_success"][k].sum()) for v, k in zip(views, kept))
+        per_view = pd.DataFrame({"hits": [int(v["sim_success"][k].sum()) for v, k in zip(views, kept)],
+                                 "n": [int(k.sum()) for k in kept]})
+        hits, n = int(per_view["hits"].sum()), int(per_view["n"].sum())
         cov = [v["matches"][k].any(axis=0).mean() for v, k in zip(views, kept) if v["matches"].shape[1]]
-        per_object: dict = {}
-        for shape, v, k in zip(shapes, views, kept):
-            h, c = per_object.get(shape, (0, 0))
-            per_object[shape] = (h + int(v["sim_success"][k].sum()), c + int(k.sum()))
-        object_precision = [h / c for h, c in per_object.values() if c]
+        per_object = per_view.groupby(shapes).sum()
+        per_object = per_object[per_object["n"] > 0]
+        object_precision = (per_object["hits"] / per_object["n"]).tolist()
         rows.append({"threshold": float(t), "n": n, "precision": hits / n if n else np.nan,
                      "coverage": float(np.mean(cov)) if cov else np.nan,
                      "objects": len(object_precision),

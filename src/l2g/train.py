@@ -245,8 +245,10 @@ def convergence(history: pd.DataFrame, columns=("train_bce", "train_cls_recall",
     tail = history.iloc[n - max(2, n // 5):] if n >= 2 else history
     rows = []
     for col in columns:
-        points = tail[["epoch", col]].dropna() if col in tail else tail.iloc[:0]
-        if not len(points):       # absent, or not validated in the last fifth
+        if col not in tail:
+            continue
+        points = tail[["epoch", col]].dropna()
+        if not len(points):       # not validated in the last fifth
             continue
         y = points[col].to_numpy(float)
         x = points["epoch"].to_numpy(float)
