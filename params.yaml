@@ -1,5 +1,5 @@
 # Parameters of the study.  The groups below are the `default` scale (what `dvc repro`
-# runs: the whole study on a 2-core CPU, 80-90 min; stage times in the README);
+# runs: the whole study on a 2-core CPU, 78-95 min; stage times in the README);
 # `scales:` lists what the `smoke` (tests, seconds) and `paper` (the thesis' scale, for
 # a GPU) scales change.
 # Switch scale in one line:   dvc exp run -S scale=smoke     (or edit `scale:` below)

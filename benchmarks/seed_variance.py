@@ -1,0 +1,120 @@
+"""Seed variance: the headline runs retrained with other training seeds, scored on the test set.
+
+    python benchmarks/seed_variance.py [--seeds 0,1,2] [--runs l2g_deco,gpnet_pointnet2]
+                                       [--data data/benchmark] [--out /tmp/l2g_seeds]
+                                       [--csv PATH]
+
+Table 5.1's comparison rests on one training run per method.  This retrains each run of
+``--runs`` at the default scale with each seed of ``--seeds`` (the seed of the
+validation hold-out, the initial weights, the views drawn and the targets; everything
+else as params.yaml), on the same benchmark and the same pretrained DeCo encoder, and
+scores every model on the same test clouds (sampled with params.yaml's seed) in
+simulation, as the evaluation stage does.  The seed of params.yaml reuses the
+pipeline's ``models/<run>.pt`` (the same seed trains bitwise the same weights).
+
+Prints one row per run and seed (simulation success and coverage at top 10/30/50/100 %,
+grasps per view), each run's mean and sample standard deviation over the seeds, and
+the L2G minus GPNet difference per seed (the first run of ``--runs`` minus the second).
+Checkpoints go to ``--out`` (an interrupted run resumes there; a finished one is
+reused).  This measures the spread of our reproduction, not a result to tune on: no
+setting is chosen from it.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from l2g import metrics
+from l2g.config import load_params
+from l2g.data.layout import GPNetData
+from l2g.evaluate import predict_gpnet_views, predict_views, score_records, simulate_records
+from l2g.train import load_model, run_configuration
+
+COLUMNS = [f"{m}@{k}" for m in ("sim", "cov") for k in metrics.TOP_PERCENTS]
+
+
+def test_scores(model, method: str, params, data: GPNetData, object_dir: Path, label: str) -> dict:
+    """Headline metrics of one model on the test split, as `evaluate.evaluate_run` scores them."""
+    e = params.evaluate
+    torch.set_num_threads(params.train.threads)
+    if method == "gpnet":   # after NMS, as Table 5.1
+        records, _ = predict_gpnet_views(model, data, data.test_shapes, e.views, e.n_points, params.seed)
+    else:
+        records = predict_views(model, data, data.test_shapes, e.views, e.n_points, params.seed,
+                                desc=f"{label} predicting")
+    print(f"{label}: simulating {sum(len(r['centers']) for r in records)} grasps", flush=True)
+    simulate_records(records, object_dir, workers=e.workers)
+    summary = metrics.summarize(score_records(records, data)[0])
+    row = {f"sim@{k}": summary.loc["simulation_success", f"top{k}"] for k in metrics.TOP_PERCENTS}
+    row |= {f"cov@{k}": summary.loc["coverage", f"top{k}"] for k in metrics.TOP_PERCENTS}
+    row["grasps"] = float(np.mean([len(r["centers"]) for r in records]))
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--runs", default="l2g_deco,gpnet_pointnet2")
+    ap.add_argument("--data", default="data/benchmark")
+    ap.add_argument("--encoder", default="models/deco_pretrained.pt")
+    ap.add_argument("--out", default="/tmp/l2g_seeds")
+    ap.add_argument("--csv", default=None, help="also write the per-seed rows here")
+    args = ap.parse_args()
+    base = load_params()
+    data = GPNetData(args.data)
+    object_dir = Path(args.data) / "objects"
+    seeds = [int(s) for s in args.seeds.split(",")]
+    runs = args.runs.split(",")
+    unknown = [r for r in runs if r not in base.train.configurations]
+    if unknown:
+        raise SystemExit(f"unknown run(s) {unknown}: choose from {sorted(base.train.configurations)}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for seed in seeds:
+        for run in runs:
+            checkpoint = Path(f"models/{run}.pt") if seed == base.seed else out / f"{run}_seed{seed}.pt"
+            t0 = time.perf_counter()
+            if seed != base.seed and not checkpoint.is_file():
+                # the checkpoint is written when training ends; a .resume file holds the epochs before
+                run_configuration(dataclasses.replace(base, seed=seed), run, args.data, args.encoder, checkpoint)
+            if not checkpoint.is_file():
+                raise SystemExit(f"{checkpoint} is missing: run `dvc repro` (or `dvc checkout`) first")
+            minutes = (time.perf_counter() - t0) / 60
+            model, _ = load_model(checkpoint)
+            method = base.train.configurations[run]["method"]
+            row = test_scores(model, method, base, data, object_dir, f"{run} seed {seed}")
+            rows.append({"run": run, "seed": seed, "train_min": minutes, **row})
+            print(f"{run} seed {seed}: " + "  ".join(f"{c} {row[c]:.1%}" for c in COLUMNS), flush=True)
+    table = pd.DataFrame(rows)
+    if args.csv:
+        table.to_csv(args.csv, index=False, float_format="%.5g")
+    print(f"\n{len(data.test_shapes)} test objects x {base.evaluate.views} views, default scale; "
+          f"train min ~0: a checkpoint reused")
+    print(f"{'run':<16} {'seed':>4} {'train min':>9} " + " ".join(f"{c:>7}" for c in COLUMNS) + f" {'grasps':>7}")
+    for r in rows:
+        print(f"{r['run']:<16} {r['seed']:>4} {r['train_min']:9.1f} "
+              + " ".join(f"{r[c]:7.1%}" for c in COLUMNS) + f" {r['grasps']:7.1f}")
+    for run, group in table.groupby("run", sort=False):
+        mean, sd = group[COLUMNS + ["grasps"]].mean(), group[COLUMNS + ["grasps"]].std(ddof=1)
+        print(f"{run:<16} {'mean':>4} {'':>9} " + " ".join(f"{mean[c]:7.1%}" for c in COLUMNS)
+              + f" {mean['grasps']:7.1f}")
+        print(f"{run:<16} {'sd':>4} {'':>9} " + " ".join(f"{sd[c]:7.1%}" for c in COLUMNS)
+              + f" {sd['grasps']:7.1f}")
+    if len(runs) >= 2:
+        first, second = (table[table["run"] == r].set_index("seed")[COLUMNS] for r in runs[:2])
+        diff = (first - second).dropna()
+        print(f"\n{runs[0]} minus {runs[1]}, per seed (percentage points):")
+        for seed, d in diff.iterrows():
+            print(f"{'':<16} {seed:>4} {'':>9} " + " ".join(f"{100 * d[c]:+7.1f}" for c in COLUMNS))
+        print(f"{'':<16} {'min':>4} {'':>9} " + " ".join(f"{100 * diff[c].min():+7.1f}" for c in COLUMNS))
+
+
+if __name__ == "__main__":
+    main()
