@@ -1,0 +1,91 @@
+"""Does L2G's classifier rank the grasps it is trained on better than the grasps it scores?
+
+    python benchmarks/classifier_ranking.py [--run l2g_deco] [--data data/benchmark]
+
+L2G's classifier learns from annotated grasps (exact contacts and pitch, 3 : 7 positive
+to negative); at test time it scores the model's own regressed grasps.  This prints the
+area under the ROC curve (the chance that a random success outscores a random failure;
+0.5 = no ranking) of the trained classifier on both, over the test objects:
+
+* annotated grasps: the test views' visible annotated grasps at 3 : 7 (drawn as in
+  training), labelled by their simulated annotation;
+* own predictions: the grasps of ``data/eval/<run>_test.npz`` (the evaluation stage's
+  output), labelled by the simulator's verdict there.
+
+Each pooled over all objects, and as the median over objects of the AUC within one
+object (objects whose grasps all succeed or all fail are left out).
+"""
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+from scipy.stats import mannwhitneyu
+
+from l2g.config import load_params
+from l2g.data.dataset import ViewDataset
+from l2g.data.layout import GPNetData
+from l2g.train import load_model
+
+
+def auc(success: np.ndarray, scores: np.ndarray) -> float:
+    """ROC AUC via the Mann-Whitney U statistic (ties count half); NaN without both classes."""
+    success = np.asarray(success, bool)
+    if success.all() or not success.any():
+        return float("nan")
+    u = mannwhitneyu(scores[success], scores[~success]).statistic
+    return float(u / (success.sum() * (~success).sum()))
+
+
+def per_object(success: np.ndarray, scores: np.ndarray, shapes: np.ndarray) -> np.ndarray:
+    values = np.array([auc(success[shapes == s], scores[shapes == s]) for s in np.unique(shapes)])
+    return values[~np.isnan(values)]
+
+
+def annotated_scores(model, data: GPNetData, shapes: list[str], views: int, n_points: int, seed: int):
+    """(labels, scores, shapes) of the classifier on the test views' annotated grasps."""
+    dataset = ViewDataset(data, shapes, n_points=n_points, views=list(range(views)), progress=False)
+    rng = np.random.default_rng(seed)
+    labels, scores, names = [], [], []
+    norm = model.normalizer
+    for i in range(len(dataset)):
+        batch = dataset.example(i, rng)
+        xyz = batch["points"] / norm
+        with torch.no_grad():
+            point_feats, _ = model._encode(xyz)
+            c1, c2 = batch["cls_contacts"][:, 0] / norm, batch["cls_contacts"][:, 1] / norm
+            logits = model._classify(model._neighbour_feats(c1, xyz, point_feats), c1, c2, batch["cls_cos"])
+        labels.append(batch["cls_labels"].numpy() > 0.5)
+        scores.append(torch.sigmoid(logits).numpy())
+        names += [dataset.views[i].shape] * len(logits)
+    return np.concatenate(labels), np.concatenate(scores), np.array(names)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--run", default="l2g_deco")
+    ap.add_argument("--data", default="data/benchmark")
+    args = ap.parse_args()
+    params = load_params()
+    if params.train.configurations.get(args.run, {}).get("method") != "l2g":
+        raise SystemExit(f"{args.run} is not an L2G run of params.yaml")
+    torch.set_num_threads(params.train.threads)
+    data = GPNetData(args.data)
+    model, _ = load_model(f"models/{args.run}.pt")
+    model.eval()
+    rows = [("annotated grasps", *annotated_scores(model, data, data.test_shapes, params.evaluate.views,
+                                                   params.evaluate.n_points, params.seed))]
+    own = np.load(f"data/eval/{args.run}_test.npz")
+    rows.append(("own predictions", own["status"] == 0, own["scores"], own["shapes"]))
+    print(f"{args.run}, {len(data.test_shapes)} test objects x {params.evaluate.views} views")
+    print(f"{'grasps scored':<18} {'grasps':>7} {'success':>8} {'AUC pooled':>11} {'AUC per object (median, IQR)':>30}")
+    for name, success, scores, shapes in rows:
+        within = per_object(success, scores, shapes)
+        q1, med, q3 = np.percentile(within, [25, 50, 75])
+        print(f"{name:<18} {len(scores):7d} {success.mean():8.1%} {auc(success, scores):11.3f} "
+              f"{med:>14.3f} ({q1:.3f}-{q3:.3f}, {len(within)} objects)")
+
+
+if __name__ == "__main__":
+    main()
