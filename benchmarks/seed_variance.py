@@ -97,24 +97,29 @@ def main() -> None:
         table.to_csv(args.csv, index=False, float_format="%.5g")
     print(f"\n{len(data.test_shapes)} test objects x {base.evaluate.views} views, default scale; "
           f"train min ~0: a checkpoint reused")
+    print_table(table, runs)
+
+
+def _line(run: str, seed, minutes: str, values, fmt: str, grasps: str = "") -> str:
+    return f"{run:<16} {seed:>4} {minutes:>9} " + " ".join(format(values[c], fmt) for c in COLUMNS) + grasps
+
+
+def print_table(table: pd.DataFrame, runs: list[str]) -> None:
+    """Per-seed rows, each run's mean and sd, and the first run minus the second per seed."""
     print(f"{'run':<16} {'seed':>4} {'train min':>9} " + " ".join(f"{c:>7}" for c in COLUMNS) + f" {'grasps':>7}")
-    for r in rows:
-        print(f"{r['run']:<16} {r['seed']:>4} {r['train_min']:9.1f} "
-              + " ".join(f"{r[c]:7.1%}" for c in COLUMNS) + f" {r['grasps']:7.1f}")
+    for _, r in table.iterrows():
+        print(_line(r["run"], r["seed"], f"{r['train_min']:.1f}", r, "7.1%", f" {r['grasps']:7.1f}"))
     for run, group in table.groupby("run", sort=False):
-        mean, sd = group[COLUMNS + ["grasps"]].mean(), group[COLUMNS + ["grasps"]].std(ddof=1)
-        print(f"{run:<16} {'mean':>4} {'':>9} " + " ".join(f"{mean[c]:7.1%}" for c in COLUMNS)
-              + f" {mean['grasps']:7.1f}")
-        print(f"{run:<16} {'sd':>4} {'':>9} " + " ".join(f"{sd[c]:7.1%}" for c in COLUMNS)
-              + f" {sd['grasps']:7.1f}")
+        values = group[COLUMNS + ["grasps"]]
+        for name, stat in (("mean", values.mean()), ("sd", values.std(ddof=1))):
+            print(_line(run, name, "", stat, "7.1%", f" {stat['grasps']:7.1f}"))
     if len(runs) >= 2:
         first, second = (table[table["run"] == r].set_index("seed")[COLUMNS] for r in runs[:2])
-        diff = (first - second).dropna()
+        diff = 100 * (first - second).dropna()
         print(f"\n{runs[0]} minus {runs[1]}, per seed (percentage points):")
         for seed, d in diff.iterrows():
-            print(f"{'':<16} {seed:>4} {'':>9} " + " ".join(f"{100 * d[c]:+7.1f}" for c in COLUMNS))
-        print(f"{'':<16} {'min':>4} {'':>9} " + " ".join(f"{100 * diff[c].min():+7.1f}" for c in COLUMNS))
-
+            print(_line("", seed, "", d, "+7.1f"))
+        print(_line("", "min", "", diff.min(), "+7.1f"))
 
 if __name__ == "__main__":
     main()
