@@ -1,19 +1,23 @@
 """Does L2G's classifier rank the grasps it is trained on better than the grasps it scores?
 
-    python benchmarks/classifier_ranking.py [--run l2g_deco] [--data data/benchmark]
+    python benchmarks/classifier_ranking.py [--run l2g_deco] [--objects test|validation|train]
+                                            [--data data/benchmark]
 
 L2G's classifier learns from annotated grasps (exact contacts and pitch, 3 : 7 positive
 to negative); at test time it scores the model's own regressed grasps.  This prints the
 area under the ROC curve (the chance that a random success outscores a random failure;
-0.5 = no ranking) of the trained classifier on both, over the test objects:
+0.5 = no ranking) of the trained classifier on both:
 
-* annotated grasps: the test views' visible annotated grasps at 3 : 7 (drawn as in
+* annotated grasps: the views' visible annotated grasps at 3 : 7 (drawn as in
   training), labelled by their simulated annotation;
-* own predictions: the grasps of ``data/eval/<run>_test.npz`` (the evaluation stage's
-  output), labelled by the simulator's verdict there.
+* own predictions: the model's grasps on the same views (predicted and simulated as
+  the evaluation stage does; on the test objects they are ``data/eval/<run>_test.npz``'s).
 
-Each pooled over all objects, and as the median over objects of the AUC within one
-object (objects whose grasps all succeed or all fail are left out).
+``--objects``: the test objects (their test views 0-4, default), the validation objects
+held out of training (unseen, never test), or as many training objects (views the model
+trained on).  If the gap shows on training views too, it is not a failure to generalise
+to new objects.  Each AUC is pooled over the objects, and the median over objects of
+the AUC within one object (objects whose grasps all succeed or all fail are left out).
 """
 from __future__ import annotations
 
@@ -26,7 +30,8 @@ from scipy.stats import mannwhitneyu
 from l2g.config import load_params
 from l2g.data.dataset import ViewDataset
 from l2g.data.layout import GPNetData
-from l2g.train import load_model
+from l2g.evaluate import simulated_predictions
+from l2g.train import load_model, split_validation
 
 
 def auc(success: np.ndarray, scores: np.ndarray) -> float:
@@ -48,23 +53,18 @@ def annotated_scores(model, data: GPNetData, shapes: list[str], views: int, n_po
     dataset = ViewDataset(data, shapes, n_points=n_points, views=list(range(views)), progress=False)
     rng = np.random.default_rng(seed)
     labels, scores, names = [], [], []
-    norm = model.normalizer
     for i in range(len(dataset)):
         batch = dataset.example(i, rng)
-        xyz = batch["points"] / norm
-        with torch.no_grad():
-            point_feats, _ = model._encode(xyz)
-            c1, c2 = batch["cls_contacts"][:, 0] / norm, batch["cls_contacts"][:, 1] / norm
-            logits = model._classify(model._neighbour_feats(c1, xyz, point_feats), c1, c2, batch["cls_cos"])
         labels.append(batch["cls_labels"].numpy() > 0.5)
-        scores.append(torch.sigmoid(logits).numpy())
-        names += [dataset.views[i].shape] * len(logits)
+        scores.append(model.score_grasps(batch["points"], batch["cls_contacts"], batch["cls_cos"]))
+        names += [dataset.views[i].shape] * len(labels[-1])
     return np.concatenate(labels), np.concatenate(scores), np.array(names)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", default="l2g_deco")
+    ap.add_argument("--objects", default="test", choices=["test", "validation", "train"])
     ap.add_argument("--data", default="data/benchmark")
     args = ap.parse_args()
     params = load_params()
@@ -72,16 +72,21 @@ def main() -> None:
         raise SystemExit(f"{args.run} is not an L2G run of params.yaml")
     torch.set_num_threads(params.train.threads)
     data = GPNetData(args.data)
+    e = params.evaluate
+    trained_on, held_out = split_validation(data.train_shapes, params.train.val_objects, params.seed)
+    shapes = {"test": data.test_shapes, "validation": held_out,
+              "train": trained_on[:len(data.test_shapes)]}[args.objects]
     model, _ = load_model(f"models/{args.run}.pt")
     model.eval()
-    rows = [("annotated grasps", *annotated_scores(model, data, data.test_shapes, params.evaluate.views,
-                                                   params.evaluate.n_points, params.seed))]
-    own = np.load(f"data/eval/{args.run}_test.npz")
-    rows.append(("own predictions", own["status"] == 0, own["scores"], own["shapes"]))
-    print(f"{args.run}, {len(data.test_shapes)} test objects x {params.evaluate.views} views")
+    rows = [("annotated grasps", *annotated_scores(model, data, shapes, e.views, e.n_points, params.seed))]
+    records, _ = simulated_predictions(model, False, data, shapes, e.views, e.n_points, params.seed, e.workers)
+    rows.append(("own predictions", np.concatenate([r["sim_success"] for r in records]),
+                 np.concatenate([r["scores"] for r in records]),
+                 np.concatenate([[r["shape"]] * len(r["scores"]) for r in records])))
+    print(f"{args.run}, {len(shapes)} {args.objects} objects x {e.views} views")
     print(f"{'grasps scored':<18} {'grasps':>7} {'success':>8} {'AUC pooled':>11} {'AUC per object (median, IQR)':>30}")
-    for name, success, scores, shapes in rows:
-        within = per_object(success, scores, shapes)
+    for name, success, scores, names in rows:
+        within = per_object(success, scores, names)
         q1, med, q3 = np.percentile(within, [25, 50, 75])
         print(f"{name:<18} {len(scores):7d} {success.mean():8.1%} {auc(success, scores):11.3f} "
               f"{med:>14.3f} ({q1:.3f}-{q3:.3f}, {len(within)} objects)")

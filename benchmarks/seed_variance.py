@@ -33,23 +33,19 @@ import torch
 from l2g import metrics
 from l2g.config import load_params
 from l2g.data.layout import GPNetData
-from l2g.evaluate import predict_gpnet_views, predict_views, score_records, simulate_records
+from l2g.evaluate import score_records, simulated_predictions
 from l2g.train import load_model, run_configuration
 
 COLUMNS = [f"{m}@{k}" for m in ("sim", "cov") for k in metrics.TOP_PERCENTS]
 
 
-def test_scores(model, method: str, params, data: GPNetData, object_dir: Path, label: str) -> dict:
+def test_scores(model, method: str, params, data: GPNetData, label: str) -> dict:
     """Headline metrics of one model on the test split, as `evaluate.evaluate_run` scores them."""
     e = params.evaluate
     torch.set_num_threads(params.train.threads)
-    if method == "gpnet":   # after NMS, as Table 5.1
-        records, _ = predict_gpnet_views(model, data, data.test_shapes, e.views, e.n_points, params.seed)
-    else:
-        records = predict_views(model, data, data.test_shapes, e.views, e.n_points, params.seed,
-                                desc=f"{label} predicting")
-    print(f"{label}: simulating {sum(len(r['centers']) for r in records)} grasps", flush=True)
-    simulate_records(records, object_dir, workers=e.workers)
+    print(f"{label}: predicting and simulating", flush=True)
+    records, _ = simulated_predictions(model, method == "gpnet", data, data.test_shapes, e.views, e.n_points,
+                                       params.seed, e.workers, desc=f"{label} predicting")
     summary = metrics.summarize(score_records(records, data)[0])
     row = {f"sim@{k}": summary.loc["simulation_success", f"top{k}"] for k in metrics.TOP_PERCENTS}
     row |= {f"cov@{k}": summary.loc["coverage", f"top{k}"] for k in metrics.TOP_PERCENTS}
@@ -68,7 +64,6 @@ def main() -> None:
     args = ap.parse_args()
     base = load_params()
     data = GPNetData(args.data)
-    object_dir = Path(args.data) / "objects"
     seeds = [int(s) for s in args.seeds.split(",")]
     runs = args.runs.split(",")
     unknown = [r for r in runs if r not in base.train.configurations]
@@ -89,7 +84,7 @@ def main() -> None:
             minutes = (time.perf_counter() - t0) / 60
             model, _ = load_model(checkpoint)
             method = base.train.configurations[run]["method"]
-            row = test_scores(model, method, base, data, object_dir, f"{run} seed {seed}")
+            row = test_scores(model, method, base, data, f"{run} seed {seed}")
             rows.append({"run": run, "seed": seed, "train_min": minutes, **row})
             print(f"{run} seed {seed}: " + "  ".join(f"{c} {row[c]:.1%}" for c in COLUMNS), flush=True)
     table = pd.DataFrame(rows)

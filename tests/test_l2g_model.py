@@ -412,6 +412,26 @@ def test_predict_untrained_and_filters():
         small_model().predict(np.zeros((5, 2)))
 
 
+@pytest.mark.parametrize("variant", [False, True])
+def test_score_grasps_gives_the_scores_predict_gives_its_own_grasps(variant):
+    cloud = make_cloud(400, seed=5)
+    model = small_model(classifier_variant=variant, score_threshold=0.0)
+    pred = model.predict(cloud)
+    assert len(pred["scores"]) > 1 and np.ptp(pred["scores"]) > 1e-4
+    _, _, cos = geometry.grasp_to_contacts(pred["centers"], pred["quaternions"], pred["widths"])
+    np.testing.assert_allclose(model.score_grasps(cloud, pred["contacts"], cos), pred["scores"], atol=1e-6)
+    # the score belongs to the grasp: another second contact scores otherwise (by far more
+    # than float rounding, although the untrained classifier's scores all lie near 0.5)
+    moved = pred["contacts"].copy()
+    moved[:, 1] += 0.05
+    assert np.abs(model.score_grasps(cloud, moved, cos) - pred["scores"]).max() > 1e-4
+    assert model.score_grasps(cloud, np.zeros((0, 2, 3)), np.zeros(0)).shape == (0,)
+    with pytest.raises(ValueError, match="contacts"):
+        model.score_grasps(cloud, pred["contacts"][:, 0], cos)
+    with pytest.raises(ValueError, match="points_world"):
+        model.score_grasps(np.zeros((0, 3)), pred["contacts"], cos)
+
+
 # --------------------------------------------------------------------------- checkpoints
 def test_checkpoint_round_trip(tmp_path, batch):
     model = confident_model(classifier_variant=True)

@@ -210,6 +210,21 @@ def save_records(records: list[dict], path: str | Path) -> None:
     np.savez_compressed(path, **out)
 
 
+def simulated_predictions(model, gpnet: bool, data: GPNetData, shapes: list[str], views: int, n_points: int,
+                          seed: int, workers: int = 1, progress: bool = True, desc: str = "predicting"
+                          ) -> tuple[list[dict], list[dict] | None]:
+    """The evaluation's core: a model's grasps on views 0..views-1 of ``shapes``, simulated.
+
+    Returns (records, GPNet's records before NMS or None): GPNet's records are after its
+    NMS (:func:`predict_gpnet_views`), as Table 5.1 scores them."""
+    if gpnet:
+        records, before_nms = predict_gpnet_views(model, data, shapes, views, n_points, seed, progress)
+    else:
+        records, before_nms = predict_views(model, data, shapes, views, n_points, seed, progress, desc), None
+    simulate_records(records, data.root / "objects", workers=workers, progress=progress)
+    return records, before_nms
+
+
 def evaluate_run(params, run: str, split: str, data_root: str | Path, progress: bool = True):
     """Evaluate one trained configuration on a split ("test" or "shift"); writes
     reports/eval/<run>_<split>.csv (per view), ..._precision.csv and data/eval/<run>_<split>.npz.
@@ -225,11 +240,8 @@ def evaluate_run(params, run: str, split: str, data_root: str | Path, progress: 
     e = params.evaluate
     object_dir = Path(data_root) / "objects"
     gpnet = params.train.configurations[run]["method"] == "gpnet"
-    if gpnet:
-        records, before_nms = predict_gpnet_views(model, data, shapes, e.views, e.n_points, params.seed, progress)
-    else:
-        records = predict_views(model, data, shapes, e.views, e.n_points, params.seed, progress)
-    simulate_records(records, object_dir, workers=e.workers, progress=progress)
+    records, before_nms = simulated_predictions(model, gpnet, data, shapes, e.views, e.n_points, params.seed,
+                                                e.workers, progress)
     per_view, precision = score_records(records, data)
     Path("reports/eval").mkdir(parents=True, exist_ok=True)
     per_view.to_csv(f"reports/eval/{run}_{split}.csv", index=False, float_format="%.5g")

@@ -163,6 +163,21 @@ def approach_from_above(quats: np.ndarray) -> np.ndarray:
     return np.sum(rot[..., :, 2] * tz, axis=-1) >= -1e-9
 
 
+# --------------------------------------------------------------------------- protocol pose
+#: GPNet's protocol: a grasp is simulated (and matched) at its contact midpoint + 15 mm
+#: along its gripper z (l2g.sim.protocol explains where GPNet does this).
+PROTOCOL_OFFSET = 0.015
+
+
+def protocol_pose(centers, quats, offset: float = PROTOCOL_OFFSET) -> np.ndarray:
+    """Where the gripper is simulated: ``centers + offset * Z`` (N, 3), Z the gripper z
+    axis of the (N, 4) w,x,y,z ``quats`` (pointing away from the object, to the palm)."""
+    centers = np.asarray(centers, dtype=np.float64)
+    if len(centers) == 0 or offset == 0:
+        return centers.copy()
+    return centers + float(offset) * quat_to_matrix(np.asarray(quats, np.float64))[:, :, 2]
+
+
 # --------------------------------------------------------------------------- distances
 _HALF_TURN_Z = np.array([0.0, 0.0, 0.0, 1.0])  # w,x,y,z of a half turn about z
 

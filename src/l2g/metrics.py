@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from l2g.geometry import grasp_distance
+from l2g.geometry import PROTOCOL_OFFSET, grasp_distance, protocol_pose
 
 RULE_DISTANCE = 0.025           # metres
 RULE_ANGLE = np.deg2rad(30.0)   # radians
@@ -59,21 +59,18 @@ def filter_predictions(grasps: dict, score_threshold: float = 0.5, max_width: fl
 
 
 def match_matrix(pred_centers, pred_quats, gt_centers, gt_quats, symmetric: bool = True,
-                 offset: float | None = None) -> np.ndarray:
+                 offset: float = PROTOCOL_OFFSET) -> np.ndarray:
     """(P, G) bool: prediction p is within the rule thresholds of ground truth g
     (``symmetric``: the rotation distance allows the gripper's half turn).
 
     Centres are contact midpoints; the distance is taken between the grasps' protocol
-    poses (midpoint + ``offset`` along each gripper's z; None: GPNet's 15 mm), as GPNet's
+    poses (midpoint + ``offset`` along each gripper's z; GPNet's 15 mm by default), as GPNet's
     evaluator does: its ``test.py`` saves predictions moved so, and its annotation
     centres are those poses.  Two grasps of different approach directions are that much
     nearer or farther apart than their midpoints.
     """
-    from l2g.sim.protocol import PROTOCOL_OFFSET, protocol_pose
-
     if len(pred_centers) == 0 or len(gt_centers) == 0:
         return np.zeros((len(pred_centers), len(gt_centers)), dtype=bool)
-    offset = PROTOCOL_OFFSET if offset is None else offset
     dist, ang = grasp_distance(protocol_pose(pred_centers, pred_quats, offset), pred_quats,
                                protocol_pose(gt_centers, gt_quats, offset), gt_quats, symmetric=symmetric)
     return (dist < RULE_DISTANCE) & (ang < RULE_ANGLE)

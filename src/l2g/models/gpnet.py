@@ -669,14 +669,14 @@ class GPNet(nn.Module):
 
 # --------------------------------------------------------------------------- NMS
 def grasp_nms(centers, quats, scores, dist: float = 0.04, angle: float = math.pi / 3,
-              offset: float | None = None) -> np.ndarray:
+              offset: float = geometry.PROTOCOL_OFFSET) -> np.ndarray:
     """Greedy NMS: indices of the kept grasps, best score first.
 
     Grasps are visited by decreasing score (ties keep the input order); a grasp is
     suppressed when some kept grasp has centre distance <= ``dist`` AND rotation angle
     (:func:`l2g.geometry.rotation_angle`, symmetric) <= ``angle``.  ``centers`` are
     contact midpoints; distances are taken between the protocol poses (midpoint +
-    ``offset`` along each gripper's z; None: GPNet's 15 mm), as GPNet's ``test.py`` moves
+    ``offset`` along each gripper's z; GPNet's 15 mm by default), as GPNet's ``test.py`` moves
     its predictions before its NMS.  Each kept grasp
     tests all remaining candidates within ``dist`` at once (a k-d tree finds them), so
     the cost is the number of kept grasps times their neighbourhoods, not n^2.
@@ -691,8 +691,7 @@ def grasp_nms(centers, quats, scores, dist: float = 0.04, angle: float = math.pi
         raise ValueError("grasp_nms: centers, quats and scores differ in length")
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    from l2g.sim.protocol import PROTOCOL_OFFSET, protocol_pose
-    centers = protocol_pose(centers, quats, PROTOCOL_OFFSET if offset is None else offset)
+    centers = geometry.protocol_pose(centers, quats, offset)
     order = np.argsort(-scores, kind="stable")
     c, q = centers[order], quats[order]
     tree = cKDTree(c)

@@ -421,6 +421,38 @@ class L2G(nn.Module):
 
     # ----------------------------------------------------------------- inference
     @torch.no_grad()
+    def score_grasps(self, points_world, contacts, cos) -> np.ndarray:
+        """Classifier scores (C,) in [0, 1] of given grasps on one (P, 3) world-frame cloud.
+
+        ``contacts`` (C, 2, 3) world frame, c1 first (the contact whose neighbourhood the
+        classifier reads); ``cos`` (C,) their pitch cosines (:mod:`l2g.geometry`).  These
+        are the scores :meth:`predict` gives its own grasps, here for grasps from elsewhere
+        (annotations, another planner).
+        """
+        pts = np.asarray(points_world.detach().cpu() if torch.is_tensor(points_world)
+                         else points_world, dtype=np.float64)
+        contacts = np.asarray(contacts, dtype=np.float64)
+        cos = np.asarray(cos, dtype=np.float64).reshape(-1)
+        if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] == 0:
+            raise ValueError(f"points_world must be (P, 3) with P >= 1, got {pts.shape}")
+        if contacts.ndim != 3 or contacts.shape[1:] != (2, 3) or len(cos) != len(contacts):
+            raise ValueError(f"contacts must be (C, 2, 3) and cos (C,), got {contacts.shape} and {cos.shape}")
+        if len(contacts) == 0:
+            return np.zeros(0)
+        was_training = self.training
+        self.eval()
+        try:
+            dev = self._device()
+            f = lambda a: torch.as_tensor(a, dtype=torch.float32, device=dev)  # noqa: E731
+            xyz = f(pts) / self.normalizer
+            c1, c2 = f(contacts[:, 0]) / self.normalizer, f(contacts[:, 1]) / self.normalizer
+            point_feats, _ = self._encode(xyz)
+            logits = self._classify(self._neighbour_feats(c1, xyz, point_feats), c1, c2, f(cos))
+        finally:
+            self.train(was_training)
+        return torch.sigmoid(logits).double().cpu().numpy()
+
+    @torch.no_grad()
     def predict(self, points_world, top_k: int | None = None) -> dict[str, np.ndarray]:
         """Grasps for one (P, 3) world-frame cloud (numpy or tensor), CONTRACTS.md format.
 

@@ -51,12 +51,11 @@ from enum import IntEnum
 import numpy as np
 import pybullet as pb
 
+from l2g.geometry import PROTOCOL_OFFSET, protocol_pose  # noqa: F401  (re-exported)
 from l2g.sim.gripper import FINGER_TRAVEL, FINGERS, MAX_WIDTH, MIN_WIDTH
 from l2g.sim.world import TIME_STEP, ObjectSpec, World
 
 
-#: GPNet's protocol: simulate a grasp at its contact midpoint + 15 mm along gripper z.
-PROTOCOL_OFFSET = 0.015
 #: Largest plausible offset (m): beyond it the fingers cannot reach the contacts.
 MAX_OFFSET = 0.05
 
@@ -71,16 +70,6 @@ def check_offset(offset) -> float:
         raise ValueError(f"offset must be between 0 and {MAX_OFFSET} m (GPNet's protocol: "
                          f"{PROTOCOL_OFFSET}), got {offset!r}")
     return value
-
-
-def protocol_pose(centers, quats, offset: float = PROTOCOL_OFFSET) -> np.ndarray:
-    """Where the gripper is simulated: ``centers + offset * Z`` (N, 3), Z the gripper z
-    axis of the (N, 4) w,x,y,z ``quats`` (pointing away from the object, to the palm)."""
-    from l2g.geometry import quat_to_matrix
-    centers = np.asarray(centers, dtype=np.float64)
-    if len(centers) == 0 or offset == 0:
-        return centers.copy()
-    return centers + float(offset) * quat_to_matrix(np.asarray(quats, np.float64))[:, :, 2]
 
 
 class Status(IntEnum):
