@@ -211,6 +211,10 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path):
     if find_chromium() is not None:
         assert foreground_fraction(figures / "figure_5_1_l2g_deco.png") >= 0.08
 
-    # Nothing changed: the second repro runs no stage.
+    # Nothing changed: the second repro runs no stage, even where Python has written its
+    # bytecode caches into the src/ folders the stages depend on (.dvcignore).
+    for package in ("src/l2g", "src/l2g/models", "src/l2g/sim"):
+        (repo / package / "__pycache__").mkdir(exist_ok=True)
+        (repo / package / "__pycache__" / "stray.cpython-311.pyc").write_bytes(b"\x00")
     r = subprocess.run([*dvc, "repro"], cwd=repo, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "Running stage" not in r.stdout
