@@ -429,12 +429,11 @@ class L2G(nn.Module):
         are the scores :meth:`predict` gives its own grasps, here for grasps from elsewhere
         (annotations, another planner).
         """
-        pts = np.asarray(points_world.detach().cpu() if torch.is_tensor(points_world)
-                         else points_world, dtype=np.float64)
+        pts = _world_points(points_world)
         contacts = np.asarray(contacts, dtype=np.float64)
         cos = np.asarray(cos, dtype=np.float64).reshape(-1)
-        if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] == 0:
-            raise ValueError(f"points_world must be (P, 3) with P >= 1, got {pts.shape}")
+        if pts.shape[0] == 0:
+            raise ValueError("points_world must hold at least one point")
         if contacts.ndim != 3 or contacts.shape[1:] != (2, 3) or len(cos) != len(contacts):
             raise ValueError(f"contacts must be (C, 2, 3) and cos (C,), got {contacts.shape} and {cos.shape}")
         if len(contacts) == 0:
@@ -460,10 +459,7 @@ class L2G(nn.Module):
         classifier scores; keeps score >= threshold, width < max_width, centre z > 0,
         sorted by score (descending), at most ``top_k``.  No NMS.
         """
-        pts = np.asarray(points_world.detach().cpu() if torch.is_tensor(points_world)
-                         else points_world, dtype=np.float64)
-        if pts.ndim != 2 or pts.shape[1] != 3:
-            raise ValueError(f"points_world must be (P, 3), got {pts.shape}")
+        pts = _world_points(points_world)
         if pts.shape[0] == 0:
             return _empty_prediction()
         was_training = self.training
@@ -494,6 +490,15 @@ class L2G(nn.Module):
         return {"centers": centres[order], "quaternions": quats[order], "widths": widths[order],
                 "contacts": np.stack([c1[order], c2[order]], axis=1).reshape(-1, 2, 3),
                 "scores": scores_np[order]}
+
+
+def _world_points(points_world) -> np.ndarray:
+    """A (P, 3) world-frame cloud (numpy or tensor) as float64 numpy; ValueError otherwise."""
+    pts = np.asarray(points_world.detach().cpu() if torch.is_tensor(points_world)
+                     else points_world, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points_world must be (P, 3), got {pts.shape}")
+    return pts
 
 
 def _empty_prediction() -> dict[str, np.ndarray]:
