@@ -49,7 +49,7 @@ def per_object(success: np.ndarray, scores: np.ndarray, shapes: np.ndarray) -> n
 
 
 def annotated_scores(model, data: GPNetData, shapes: list[str], views: int, n_points: int, seed: int):
-    """(labels, scores, shapes) of the classifier on the test views' annotated grasps."""
+    """(labels, scores, shapes) of the classifier on the annotated grasps of views 0..views-1 of `shapes`."""
     dataset = ViewDataset(data, shapes, n_points=n_points, views=list(range(views)), progress=False)
     rng = np.random.default_rng(seed)
     labels, scores, names = [], [], []

@@ -116,5 +116,6 @@ def print_table(table: pd.DataFrame, runs: list[str]) -> None:
             print(_line("", seed, "", d, "+7.1f"))
         print(_line("", "min", "", diff.min(), "+7.1f"))
 
+
 if __name__ == "__main__":
     main()
