@@ -1,7 +1,7 @@
 """Does L2G's classifier rank the grasps it is trained on better than the grasps it scores?
 
     python benchmarks/classifier_ranking.py [--run l2g_deco] [--objects test|validation|train]
-                                            [--data data/benchmark]
+                                            [--model PATH] [--data data/benchmark]
 
 L2G's classifier learns from annotated grasps (exact contacts and pitch, 3 : 7 positive
 to negative); at test time it scores the model's own regressed grasps.  This prints the
@@ -18,6 +18,8 @@ held out of training (unseen, never test), or as many training objects (views th
 trained on).  If the gap shows on training views too, it is not a failure to generalise
 to new objects.  Each AUC is pooled over the objects, and the median over objects of
 the AUC within one object (objects whose grasps all succeed or all fail are left out).
+Then the own predictions by score threshold: how many, and how they end in simulation
+(which failures the highest scores go to).
 """
 from __future__ import annotations
 
@@ -31,6 +33,7 @@ from l2g.config import load_params
 from l2g.data.dataset import ViewDataset
 from l2g.data.layout import GPNetData
 from l2g.evaluate import simulated_predictions
+from l2g.sim.protocol import Status
 from l2g.train import load_model, split_validation
 
 
@@ -65,6 +68,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", default="l2g_deco")
     ap.add_argument("--objects", default="test", choices=["test", "validation", "train"])
+    ap.add_argument("--model", default=None,
+                    help="a checkpoint of that run trained elsewhere (default: models/<run>.pt), "
+                         "e.g. benchmarks/seed_variance.py's")
     ap.add_argument("--data", default="data/benchmark")
     args = ap.parse_args()
     params = load_params()
@@ -76,20 +82,32 @@ def main() -> None:
     trained_on, held_out = split_validation(data.train_shapes, params.train.val_objects, params.seed)
     shapes = {"test": data.test_shapes, "validation": held_out,
               "train": trained_on[:len(data.test_shapes)]}[args.objects]
-    model, _ = load_model(f"models/{args.run}.pt")
+    model, _ = load_model(args.model or f"models/{args.run}.pt")
     model.eval()
     rows = [("annotated grasps", *annotated_scores(model, data, shapes, e.views, e.n_points, params.seed))]
     records, _ = simulated_predictions(model, False, data, shapes, e.views, e.n_points, params.seed, e.workers)
     rows.append(("own predictions", np.concatenate([r["sim_success"] for r in records]),
                  np.concatenate([r["scores"] for r in records]),
                  np.concatenate([[r["shape"]] * len(r["scores"]) for r in records])))
-    print(f"{args.run}, {len(shapes)} {args.objects} objects x {e.views} views")
+    print(f"{args.model or args.run}, {len(shapes)} {args.objects} objects x {e.views} views")
     print(f"{'grasps scored':<18} {'grasps':>7} {'success':>8} {'AUC pooled':>11} {'AUC per object (median, IQR)':>30}")
     for name, success, scores, names in rows:
         within = per_object(success, scores, names)
         q1, med, q3 = np.percentile(within, [25, 50, 75])
         print(f"{name:<18} {len(scores):7d} {success.mean():8.1%} {auc(success, scores):11.3f} "
               f"{med:>14.3f} ({q1:.3f}-{q3:.3f}, {len(within)} objects)")
+    print_outcomes(np.concatenate([r["status"] for r in records]), rows[-1][2])
+
+
+def print_outcomes(status: np.ndarray, scores: np.ndarray, thresholds=(0.5, 0.6, 0.7, 0.8, 0.9)) -> None:
+    """Share of each simulated outcome among the predictions scoring at least each threshold."""
+    outcomes = [s for s in Status if (status == s).any()]
+    print("\nown predictions by score")
+    print(f"{'score >=':<9} {'grasps':>7} " + " ".join(f"{s.name.lower():>14}" for s in outcomes))
+    for t in thresholds:
+        chosen = status[scores >= t]
+        if len(chosen):
+            print(f"{t:<9} {len(chosen):7d} " + " ".join(f"{(chosen == s).mean():14.1%}" for s in outcomes))
 
 
 if __name__ == "__main__":

@@ -1,8 +1,8 @@
 """Seed variance: the headline runs retrained with other training seeds, scored on the test set.
 
     python benchmarks/seed_variance.py [--seeds 0,1,2] [--runs l2g_deco,gpnet_pointnet2]
-                                       [--data data/benchmark] [--out /tmp/l2g_seeds]
-                                       [--csv PATH]
+                                       [--epochs-factors 3,6] [--data data/benchmark]
+                                       [--out /tmp/l2g_seeds] [--csv PATH]
 
 Table 5.1's comparison rests on one training run per method.  This retrains each run of
 ``--runs`` at the default scale with each seed of ``--seeds`` (the seed of the
@@ -12,8 +12,14 @@ scores every model on the same test clouds (sampled with params.yaml's seed) in
 simulation, as the evaluation stage does.  The seed of params.yaml reuses the
 pipeline's ``models/<run>.pt`` (the same seed trains bitwise the same weights).
 
+``--epochs-factors 3,6`` also trains the L2G runs 6 x ``train.epochs`` epochs instead of
+params.yaml's ``l2g.epochs_factor`` (3; the learning-rate halvings and the validations
+stretched with it, as in the pipeline), as rows ``<run>_x6``: does a longer run than the
+default scale's move the results?  GPNet runs are scored once.
+
 Prints one row per run and seed (simulation success and coverage at top 10/30/50/100 %,
-grasps per view), each run's mean and sample standard deviation over the seeds, and
+grasps per view), the classifier's final validation BCE and recall (from the checkpoint's
+history), each run's mean and sample standard deviation over the seeds, and
 the L2G minus GPNet difference per seed (the first run of ``--runs`` minus the second).
 Checkpoints go to ``--out`` (an interrupted run resumes there; a finished one is
 reused).  This measures the spread of our reproduction, not a result to tune on: no
@@ -37,6 +43,7 @@ from l2g.evaluate import score_records, simulated_predictions
 from l2g.train import load_model, run_configuration
 
 COLUMNS = [f"{m}@{k}" for m in ("sim", "cov") for k in metrics.TOP_PERCENTS]
+VALIDATION = ("val_bce", "val_cls_recall")
 
 
 def test_scores(model, method: str, params, data: GPNetData, label: str) -> dict:
@@ -59,6 +66,8 @@ def main() -> None:
     ap.add_argument("--runs", default="l2g_deco,gpnet_pointnet2")
     ap.add_argument("--data", default="data/benchmark")
     ap.add_argument("--encoder", default="models/deco_pretrained.pt")
+    ap.add_argument("--epochs-factors", default=None,
+                    help="L2G trains N x train.epochs for each N listed (default: params.yaml's l2g.epochs_factor)")
     ap.add_argument("--out", default="/tmp/l2g_seeds")
     ap.add_argument("--csv", default=None, help="also write the per-seed rows here")
     args = ap.parse_args()
@@ -66,27 +75,42 @@ def main() -> None:
     data = GPNetData(args.data)
     seeds = [int(s) for s in args.seeds.split(",")]
     runs = args.runs.split(",")
+    factors = ([base.l2g.epochs_factor] if args.epochs_factors is None
+               else [int(f) for f in args.epochs_factors.split(",")])
     unknown = [r for r in runs if r not in base.train.configurations]
     if unknown:
         raise SystemExit(f"unknown run(s) {unknown}: choose from {sorted(base.train.configurations)}")
+    if min(factors) < 1:
+        raise SystemExit(f"--epochs-factors must be at least 1, not {min(factors)}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
-    for seed in seeds:
-        for run in runs:
-            checkpoint = Path(f"models/{run}.pt") if seed == base.seed else out / f"{run}_seed{seed}.pt"
-            t0 = time.perf_counter()
-            if seed != base.seed and not checkpoint.is_file():
-                # the checkpoint is written when training ends; a .resume file holds the epochs before
-                run_configuration(dataclasses.replace(base, seed=seed), run, args.data, args.encoder, checkpoint)
-            if not checkpoint.is_file():
-                raise SystemExit(f"{checkpoint} is missing: run `dvc repro` (or `dvc checkout`) first")
-            minutes = (time.perf_counter() - t0) / 60
-            model, _ = load_model(checkpoint)
-            method = base.train.configurations[run]["method"]
-            row = test_scores(model, method, base, data, f"{run} seed {seed}")
-            rows.append({"run": run, "seed": seed, "train_min": minutes, **row})
-            print(f"{run} seed {seed}: " + "  ".join(f"{c} {row[c]:.1%}" for c in COLUMNS), flush=True)
+    for factor in factors:
+        stretched = factor != base.l2g.epochs_factor
+        params = dataclasses.replace(base, l2g=dataclasses.replace(base.l2g, epochs_factor=factor))
+        for seed in seeds:
+            for run in runs:
+                method = base.train.configurations[run]["method"]
+                if stretched and method != "l2g":
+                    continue  # GPNet's length does not depend on l2g.epochs_factor: scored once
+                label = f"{run}_x{factor}" if stretched else run
+                checkpoint = (Path(f"models/{run}.pt") if seed == base.seed and not stretched
+                              else out / f"{label}_seed{seed}.pt")
+                t0 = time.perf_counter()
+                if checkpoint.parent == out and not checkpoint.is_file():
+                    # the checkpoint is written when training ends; a .resume file holds the epochs before
+                    run_configuration(dataclasses.replace(params, seed=seed), run, args.data, args.encoder,
+                                      checkpoint)
+                if not checkpoint.is_file():
+                    raise SystemExit(f"{checkpoint} is missing: run `dvc repro` (or `dvc checkout`) first")
+                minutes = (time.perf_counter() - t0) / 60
+                model, extra = load_model(checkpoint)
+                row = test_scores(model, method, base, data, f"{label} seed {seed}")
+                history = pd.DataFrame(extra["history"])
+                final = {c: history[c].dropna().iloc[-1] for c in VALIDATION if c in history}  # L2G's classifier
+                rows.append({"run": label, "seed": seed, "epochs": len(history), "train_min": minutes, **row,
+                             **final})
+                print(f"{label} seed {seed}: " + "  ".join(f"{c} {row[c]:.1%}" for c in COLUMNS), flush=True)
     table = pd.DataFrame(rows)
     if args.csv:
         table.to_csv(args.csv, index=False, float_format="%.5g")
@@ -95,19 +119,28 @@ def main() -> None:
     print_table(table, runs)
 
 
-def _line(run: str, seed, minutes: str, values, fmt: str, grasps: str = "") -> str:
-    return f"{run:<16} {seed:>4} {minutes:>9} " + " ".join(format(values[c], fmt) for c in COLUMNS) + grasps
+def _line(run: str, seed, trained: str, values, fmt: str, rest: str = "") -> str:
+    return f"{run:<16} {seed:>4} {trained:>16} " + " ".join(format(values[c], fmt) for c in COLUMNS) + rest
+
+
+def _rest(values) -> str:
+    """Grasps per view, then the final validation BCE and recall where the run has them."""
+    return f" {values['grasps']:7.1f}" + "".join(
+        f" {values[c]:8.3f}" if c in values and pd.notna(values[c]) else f" {'':>8}" for c in VALIDATION)
 
 
 def print_table(table: pd.DataFrame, runs: list[str]) -> None:
     """Per-seed rows, each run's mean and sd, and the first run minus the second per seed."""
-    print(f"{'run':<16} {'seed':>4} {'train min':>9} " + " ".join(f"{c:>7}" for c in COLUMNS) + f" {'grasps':>7}")
+    print(f"{'run':<16} {'seed':>4} {'epochs':>6} {'train min':>9} " + " ".join(f"{c:>7}" for c in COLUMNS)
+          + f" {'grasps':>7} {'val BCE':>8} {'val rec':>8}")
     for _, r in table.iterrows():
-        print(_line(r["run"], r["seed"], f"{r['train_min']:.1f}", r, "7.1%", f" {r['grasps']:7.1f}"))
+        print(_line(r["run"], r["seed"], f"{r['epochs']:>6} {r['train_min']:9.1f}", r, "7.1%", _rest(r)))
     for run, group in table.groupby("run", sort=False):
-        values = group[COLUMNS + ["grasps"]]
+        if len(group) < 2:
+            continue
+        values = group[COLUMNS + ["grasps"] + [c for c in VALIDATION if c in group]]
         for name, stat in (("mean", values.mean()), ("sd", values.std(ddof=1))):
-            print(_line(run, name, "", stat, "7.1%", f" {stat['grasps']:7.1f}"))
+            print(_line(run, name, "", stat, "7.1%", _rest(stat)))
     if len(runs) >= 2:
         first, second = (table[table["run"] == r].set_index("seed")[COLUMNS] for r in runs[:2])
         diff = 100 * (first - second).dropna()
