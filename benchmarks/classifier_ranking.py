@@ -86,8 +86,8 @@ def main() -> None:
     model.eval()
     rows = [("annotated grasps", *annotated_scores(model, data, shapes, e.views, e.n_points, params.seed))]
     records, _ = simulated_predictions(model, False, data, shapes, e.views, e.n_points, params.seed, e.workers)
-    rows.append(("own predictions", np.concatenate([r["sim_success"] for r in records]),
-                 np.concatenate([r["scores"] for r in records]),
+    own_scores = np.concatenate([r["scores"] for r in records])
+    rows.append(("own predictions", np.concatenate([r["sim_success"] for r in records]), own_scores,
                  np.concatenate([[r["shape"]] * len(r["scores"]) for r in records])))
     print(f"{args.model or args.run}, {len(shapes)} {args.objects} objects x {e.views} views")
     print(f"{'grasps scored':<18} {'grasps':>7} {'success':>8} {'AUC pooled':>11} {'AUC per object (median, IQR)':>30}")
@@ -96,7 +96,7 @@ def main() -> None:
         q1, med, q3 = np.percentile(within, [25, 50, 75])
         print(f"{name:<18} {len(scores):7d} {success.mean():8.1%} {auc(success, scores):11.3f} "
               f"{med:>14.3f} ({q1:.3f}-{q3:.3f}, {len(within)} objects)")
-    print_outcomes(np.concatenate([r["status"] for r in records]), rows[-1][2])
+    print_outcomes(np.concatenate([r["status"] for r in records]), own_scores)
 
 
 def print_outcomes(status: np.ndarray, scores: np.ndarray, thresholds=(0.5, 0.6, 0.7, 0.8, 0.9)) -> None:

@@ -95,10 +95,10 @@ def main() -> None:
                 if stretched and method != "l2g":
                     continue  # GPNet's length does not depend on l2g.epochs_factor: scored once
                 label = f"{run}_x{factor}" if stretched else run
-                checkpoint = (Path(f"models/{run}.pt") if seed == base.seed and not stretched
-                              else out / f"{label}_seed{seed}.pt")
+                pipeline_model = seed == base.seed and not stretched   # models/ holds it already
+                checkpoint = Path(f"models/{run}.pt") if pipeline_model else out / f"{label}_seed{seed}.pt"
                 t0 = time.perf_counter()
-                if checkpoint.parent == out and not checkpoint.is_file():
+                if not pipeline_model and not checkpoint.is_file():
                     # the checkpoint is written when training ends; a .resume file holds the epochs before
                     run_configuration(dataclasses.replace(params, seed=seed), run, args.data, args.encoder,
                                       checkpoint)
