@@ -277,6 +277,8 @@ stages:
           cache: false
       - reports/tables.md:
           cache: false
+      - reports/outcomes_by_object.csv:
+          cache: false
       - reports/figures:
           cache: false
       - reports/notebooks/08_report.html:

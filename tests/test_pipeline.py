@@ -204,6 +204,16 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path):
         assert rows["verdict"].iloc[0] == _verdict(list(rows["side"]), rows["rule"].iloc[0]), key
     assert "## Claims" in (reports / "tables.md").read_text()
 
+    # Where success is lost: every test prediction counted once, its outcome shares whole.
+    outcomes = pd.read_csv(reports / "outcomes_by_object.csv")
+    pred = np.load(repo / "data" / "eval" / "l2g_deco_test.npz")
+    l2g = outcomes[outcomes["run"] == "L2G-DeCo"]
+    assert l2g["grasps"].sum() == len(pred["status"])
+    assert (l2g["grasps"] * l2g["success"]).sum() == pytest.approx(np.sum(pred["status"] == 0), abs=0.01)  # %.5g
+    shares = outcomes[["success", "collide_ground", "collide_object", "untouched", "fallen", "timeout"]]
+    assert shares.sum(axis=1).to_numpy() == pytest.approx(1.0, abs=1e-4)
+    assert (reports / "figures" / "outcomes_by_object.png").stat().st_size > 10_000
+
     # Figure 5.1: the page, and a screenshot of it where a browser is installed.
     from l2g.viz import find_chromium, foreground_fraction
     figures = reports / "figures"

@@ -233,3 +233,41 @@ def test_gpnet_evaluation_runs_the_network_once_and_its_nms_gives_predicts_grasp
         for key in ("centers", "quaternions", "widths", "contacts", "scores"):
             np.testing.assert_array_equal(a[key], expected[key])
         assert a["seconds"] >= b["seconds"] > 0
+
+
+# --------------------------------------------------------------------------- where success is lost
+def test_object_outcomes_on_a_hand_built_case():
+    identity = [1.0, 0.0, 0.0, 0.0]                  # closing axis = world x
+    annotated = {
+        # positives at x = 10 mm (listed first) and x = 0, a negative at y = 30 mm
+        "a": {"centers": np.array([[0.010, 0, 0.05], [0.0, 0, 0.05], [0.0, 0.03, 0.05]]),
+              "quats": np.array([identity] * 3), "success": np.array([True, True, False])},
+        "b": {"centers": np.array([[0.0, 0, 0.05], [0.0, 0.03, 0.05]]),
+              "quats": np.array([identity] * 2), "success": np.array([True, False])},
+    }
+    pred = {
+        "shapes": np.array(["a", "a", "a", "b"]),
+        # on the x = 0 positive; 2 mm beside it along the closing axis; 15 cm away; 15 cm away
+        "centers": np.array([[0.0, 0, 0.05], [0.002, 0, 0.05], [0.0, 0.15, 0.05], [0.0, 0.15, 0.05]]),
+        "quaternions": np.array([identity] * 4),
+        "status": np.array([0, 2, 5, 1], np.int8),
+    }
+    df = R.object_outcomes(pred, annotated.__getitem__).set_index("shape")
+    assert list(df.index) == ["b", "a"]               # lowest simulation success first
+    a, b = df.loc["a"], df.loc["b"]
+    assert a["grasps"] == 3 and b["grasps"] == 1
+    assert a["annotated_success"] == pytest.approx(2 / 3) and b["annotated_success"] == pytest.approx(0.5)
+    assert a["rule_based_success"] == pytest.approx(2 / 3) and b["rule_based_success"] == 0
+    assert (a["success"], a["collide_object"], a["fallen"], a["collide_ground"]) == pytest.approx((1 / 3, 1 / 3, 1 / 3, 0))
+    assert b["collide_ground"] == 1 and b["success"] == 0
+    # median of 0 and 2 mm: each grasp is measured to its *nearest* matched positive
+    assert a["axis_offset_mm"] == pytest.approx(1.0)
+    assert np.isnan(b["axis_offset_mm"])              # nothing within the rule's thresholds
+    assert (a["failure_share"], b["failure_share"]) == pytest.approx((2 / 3, 1 / 3))
+
+    md = R.outcomes_markdown(df.reset_index().assign(run="L2G-DeCo"), worst=1)
+    assert "the 1 object with the lowest simulation success holds 33.3 % of its failed grasps" in md
+    assert "| b | 1 |" in md
+
+    with pytest.raises(ValueError, match="unknown simulator status codes \\[4\\]"):
+        R.object_outcomes({**pred, "status": np.array([0, 2, 4, 1], np.int8)}, annotated.__getitem__)

@@ -511,3 +511,131 @@ def figure_5_1(params, data_root, runs=("gpnet_pointnet2", "l2g_deco"), out_dir:
         write_figure(items, out_dir / f"figure_5_1_{run}.html", pngs[run],
                      f"Figure 5.1 ({run}): green = success in simulation, red = failure")
     return pngs
+
+
+# --------------------------------------------------------------------------- where success is lost
+#: Simulator statuses (l2g.sim.Status) -> outcome columns of :func:`object_outcomes`.
+OUTCOMES = {0: "success", 1: "collide_ground", 2: "collide_object", 3: "untouched", 5: "fallen", 6: "timeout"}
+
+
+def object_outcomes(pred, grasps_of) -> pd.DataFrame:
+    """Per object, pooled over its views' kept grasps: how the predictions end in simulation.
+
+    ``pred``: the arrays of a ``data/eval/<run>_<split>.npz`` (``shapes``, ``centers``,
+    ``quaternions``, ``status``); ``grasps_of(shape)``: the object's annotated grasps
+    (``GPNetData.grasps``).  Columns: shape, grasps, annotated_success (the share of the
+    object's annotated grasps that succeed: how forgiving it is), rule_based_success
+    (headline rule), one share per simulator outcome (:data:`OUTCOMES`), axis_offset_mm
+    (median distance, along each grasp's closing axis, from its centre to the nearest
+    positive annotated grasp within the rule's thresholds; NaN when none is), and
+    failure_share (the object's share of the run's failed grasps).
+    """
+    from l2g.evaluate import HEADLINE_SYMMETRIC
+    from l2g.geometry import quat_to_matrix
+    from l2g.metrics import match_matrix
+
+    status = np.asarray(pred["status"])
+    unknown = sorted(set(np.unique(status).tolist()) - set(OUTCOMES))
+    if unknown:
+        raise ValueError(f"unknown simulator status codes {unknown} (known: {sorted(OUTCOMES)})")
+    rows = []
+    for shape in sorted(set(np.asarray(pred["shapes"]).tolist())):
+        sel = np.asarray(pred["shapes"]) == shape
+        centers, quats, st = np.asarray(pred["centers"])[sel], np.asarray(pred["quaternions"])[sel], status[sel]
+        g = grasps_of(shape)
+        pos = np.asarray(g["success"], bool)
+        gt_c, gt_q = g["centers"][pos], g["quats"][pos]
+        matches = match_matrix(centers, quats, gt_c, gt_q, symmetric=HEADLINE_SYMMETRIC)
+        matched = matches.any(axis=1)
+        offset = np.nan
+        if matched.any():
+            dist = np.linalg.norm(centers[:, None] - gt_c[None], axis=-1)
+            nearest = np.where(matches, dist, np.inf).argmin(axis=1)[matched]
+            closing = quat_to_matrix(quats[matched])[:, :, 0]
+            along = np.abs(((centers[matched] - gt_c[nearest]) * closing).sum(axis=-1))
+            offset = 1000.0 * float(np.median(along))
+        rows.append({"shape": shape, "grasps": int(sel.sum()), "annotated_success": float(pos.mean()) if len(pos)
+                     else np.nan, "rule_based_success": float(matched.mean()),
+                     **{name: float(np.mean(st == code)) for code, name in OUTCOMES.items()},
+                     "axis_offset_mm": offset, "failed": int(np.sum(st != 0))})
+    columns = ["shape", "grasps", "annotated_success", "rule_based_success", *OUTCOMES.values(),
+               "axis_offset_mm", "failed"]
+    df = pd.DataFrame(rows, columns=columns)
+    total = df["failed"].sum()
+    df["failure_share"] = df["failed"] / total if total else 0.0
+    return df.drop(columns="failed").sort_values(["success", "shape"], kind="stable").reset_index(drop=True)
+
+
+def outcomes_by_object(params, data_root, runs=TABLE_5_1_RUNS, out_dir: str | Path = "reports") -> pd.DataFrame:
+    """:func:`object_outcomes` of each run's test predictions, one CSV
+    (``reports/outcomes_by_object.csv``, column ``run`` first)."""
+    from l2g.data.layout import GPNetData
+
+    data = GPNetData(data_root)
+    frames = []
+    for run in runs:
+        path = Path("data/eval") / f"{run}_test.npz"
+        if not path.is_file():
+            raise ValueError(f"{path}: missing; run the evaluation stages first (dvc repro)")
+        frames.append(object_outcomes(np.load(path), data.grasps).assign(run=run_label(params.train.configurations,
+                                                                                        run)))
+    df = pd.concat(frames, ignore_index=True)
+    df = df[["run", *[c for c in df.columns if c != "run"]]]
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    df.to_csv(Path(out_dir) / "outcomes_by_object.csv", index=False, float_format="%.5g")
+    return df
+
+
+def outcomes_markdown(outcomes: pd.DataFrame, worst: int = 5) -> str:
+    """Per run, the ``worst`` objects by simulation success and the share of the run's
+    failed grasps they hold."""
+    parts = []
+    for run, df in outcomes.groupby("run", sort=False):
+        top = df.head(worst)
+        objects = "object with the lowest simulation success holds" if len(top) == 1 else \
+            "objects with the lowest simulation success hold"
+        parts.append(f"**{run}**: the {len(top)} {objects} {pct(top['failure_share'].sum())} % of its "
+                     f"failed grasps.\n")
+        parts.append(markdown_table(
+            ["object", "grasps", "annotated success (%)", "rule-based (%)", "simulation (%)",
+             "collide object (%)", "collide table (%)", "fallen (%)", "offset along closing axis (mm)",
+             "share of failures (%)"],
+            [[r.shape, r.grasps, pct(r.annotated_success), pct(r.rule_based_success), pct(r.success),
+              pct(r.collide_object), pct(r.collide_ground), pct(r.fallen),
+              "-" if np.isnan(r.axis_offset_mm) else f"{r.axis_offset_mm:.1f}", pct(r.failure_share)]
+             for r in top.itertuples()]))
+    return "\n".join(parts)
+
+
+def plot_outcomes_by_object(outcomes: pd.DataFrame, out_dir: str | Path = "reports/figures"):
+    """Stacked bars per object of how its grasps end in simulation, one panel per run,
+    objects in the order of the last run's simulation success (L2G-DeCo in Table 5.1's
+    order); a dot marks the rule-based success."""
+    import matplotlib.pyplot as plt
+    runs = list(dict.fromkeys(outcomes["run"]))
+    order = outcomes[outcomes["run"] == runs[-1]]["shape"].tolist()
+    order += sorted(set(outcomes["shape"]) - set(order))
+    fig, axes = plt.subplots(1, len(runs), figsize=(3.6 * len(runs), 0.22 * len(order) + 2.0), sharey=True,
+                             squeeze=False)
+    colours = {"success": "tab:green", "collide_object": "tab:red", "collide_ground": "tab:brown",
+               "fallen": "tab:orange", "untouched": "tab:gray", "timeout": "tab:purple"}
+    y = np.arange(len(order))
+    for ax, run in zip(axes[0], runs):
+        df = outcomes[outcomes["run"] == run].set_index("shape").reindex(order)
+        left = np.zeros(len(order))
+        for name, colour in colours.items():
+            values = df[name].fillna(0).to_numpy()
+            ax.barh(y, values, left=left, color=colour, label=name.replace("_", " "), height=0.8)
+            left += values
+        ax.plot(df["rule_based_success"], y, "k.", markersize=4, label="rule-based success")
+        ax.set_title(run, fontsize=9)
+        ax.set_xlim(0, 1)
+        ax.set_xlabel("share of the object's grasps")
+    axes[0][0].set_yticks(y, order, fontsize=7)
+    axes[0][0].invert_yaxis()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    fig.savefig(Path(out_dir) / "outcomes_by_object.png", dpi=110)
+    return fig
