@@ -33,6 +33,7 @@ stages:
       - src/l2g/models/ops.py
       - src/l2g/models/encoders.py
       - src/l2g/models/deco_pretrain.py
+      - src/l2g/models/checkpoint.py
       - data/benchmark
       - data/pretrain_shapes.npz
     params:

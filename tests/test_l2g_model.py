@@ -513,19 +513,20 @@ def test_loss_rejects_inconsistent_batch(batch):
         model.loss(dict(batch, pos_cos=batch["pos_cos"][:-1]))
 
 
-def test_subnormal_weights_are_flushed_on_load_and_only_they(tmp_path):
+def test_tiny_weights_are_flushed_on_load_and_only_they(tmp_path):
     from l2g.models import checkpoint
     model = small_model()
     tiny = torch.finfo(torch.float32).tiny
     w = model.cls_head[0].weight
     with torch.no_grad():
-        w[0, :4] = torch.tensor([tiny / 4, -tiny / 1000, tiny, 1e-30])   # two subnormal, two normal
-    assert int(((w != 0) & (w.abs() < tiny)).sum()) == 2
+        # subnormal, subnormal, normal but tiny, tiny; then just above the bound, and small
+        w[0, :6] = torch.tensor([tiny / 4, -tiny / 1000, tiny, -5e-31, 2e-30, 1e-12])
     path = save_checkpoint(model, tmp_path / "m.pt")
     loaded, _ = load_checkpoint(path)
-    got = loaded.cls_head[0].weight[0, :4].tolist()
-    assert got[:2] == [0.0, 0.0] and got[2] == pytest.approx(tiny) and got[3] == pytest.approx(1e-30)
+    got = loaded.cls_head[0].weight[0, :6].tolist()
+    assert got[:4] == [0.0] * 4 and got[4:] == pytest.approx([2e-30, 1e-12])
     for (name, a), b in zip(model.state_dict().items(), loaded.state_dict().values()):
         if name != "cls_head.0.weight":
             assert torch.equal(a, b), name                                 # nothing else moves
-    assert checkpoint.flush_subnormal_(model) is model and model.cls_head[0].weight[0, 0] == 0
+    assert checkpoint.flush_tiny_(model) is model and model.cls_head[0].weight[0, 3] == 0
+    assert model.cls_head[0].weight[0, 4] != 0

@@ -193,3 +193,32 @@ def test_device_auto_and_the_convergence_summary():
     v = convergence(h, ["val_bce"]).set_index("curve")
     assert v.loc["val_bce", "change"] == pytest.approx(0.1 * (20 - 17))
     assert v.loc["val_bce", "mean"] == pytest.approx(0.1 * np.mean([17, 18, 20]))
+
+
+def test_tiny_weights_of_a_dead_unit_are_zero_after_every_step(tiny_data, tmp_path, monkeypatch):
+    """Weight decay leaves an unused unit's weights tiny but not zero; they would make the
+    CPU's matrix products slow (l2g.models.checkpoint.flush_tiny_), so every step zeroes them."""
+    from l2g.models import checkpoint
+    ds = ViewDataset(tiny_data, tiny_data.train_shapes, n_points=128, cls_grasps=32, progress=False)
+    kw = dict(epochs=1, views_per_epoch=3, lr=1e-3, weight_decay=1e-4, lr_halve_every=1, seed=0, progress=False)
+
+    def with_a_dead_unit():
+        model = _model()
+        with torch.no_grad():
+            model.cls_head[0].weight[0] = 1e-35          # tiny weights ...
+            model.cls_head[0].bias[0] = -100.0           # ... of a unit that ReLU keeps at 0
+        return model
+
+    calls = []
+    flush = checkpoint.flush_tiny_
+    monkeypatch.setattr(checkpoint, "flush_tiny_", lambda m: calls.append(1) or flush(m))
+    flushed = with_a_dead_unit()
+    train(flushed, "l2g", ds, None, checkpoint=tmp_path / "a.pt", **kw)
+    assert len(calls) == 3                                # once per optimizer step
+    assert (flushed.cls_head[0].weight[0] == 0).all()
+
+    monkeypatch.setattr(checkpoint, "flush_tiny_", lambda m: m)
+    kept = with_a_dead_unit()
+    train(kept, "l2g", ds, None, checkpoint=tmp_path / "b.pt", **kw)
+    row = kept.cls_head[0].weight[0].abs()
+    assert ((row > 0) & (row < 1e-30)).all()              # what the flush removes

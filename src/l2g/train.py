@@ -204,9 +204,9 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
             optimizer.zero_grad(set_to_none=True)
             out["total"].backward()
             optimizer.step()
+            ckpt.flush_tiny_(model)
             rows.append(_as_floats(out))
             bar.set_postfix(loss=f"{rows[-1]['total']:.3f}")
-        ckpt.flush_subnormal_(model)
         record = {"epoch": epoch + 1, "lr": optimizer.param_groups[0]["lr"],
                   "seconds": time.perf_counter() - t0,
                   **{f"train_{k}": v for k, v in _mean_terms(rows).items()}}

@@ -18,21 +18,29 @@ from torch import nn
 VERSION = 1
 
 
-@torch.no_grad()
-def flush_subnormal_(model: nn.Module) -> nn.Module:
-    """Set the float32 / float64 parameters' subnormal values (0 < |w| < ``finfo.tiny``) to zero.
+#: Parameters smaller than this in magnitude are set to zero (see :func:`flush_tiny_`).
+TINY_WEIGHT = 1e-30
 
-    Adam with weight decay drives unused weights towards zero and leaves some of them
-    subnormal (below ~1.2e-38 in float32); x86 CPUs multiply subnormals up to 100x
-    slower, which made L2G's classifier head 10x slower at inference and a training
-    step ~13 % slower.  A weight that small moves an output by at most fan-in x |input|
-    x 1.2e-38.  Half precisions are left alone: their smallest normal (6e-5 in float16)
-    is not negligible.  Called on every loaded model and after every training epoch
-    (after every step it would cost ~7 ms of a ~230 ms L2G step).
+
+@torch.no_grad()
+def flush_tiny_(model: nn.Module, below: float = TINY_WEIGHT) -> nn.Module:
+    """Set the float32 / float64 parameters with ``|w| < below`` (1e-30) to zero.
+
+    Adam with weight decay drives the weights of unused units towards zero, geometrically,
+    and x86 CPUs compute with subnormal numbers (below ~1.2e-38 in float32) up to 100x
+    slower.  Flushing only the subnormal weights is not enough: a weight of 1e-35 is
+    normal, but its products with the layer's inputs are subnormal.  Measured on the
+    state of a 144-epoch L2G-DeCo run at epoch 109 (1.2 M of the 1.6 M weights of its
+    regressor's neighbourhood kernel below 1e-20): a training step took 0.79 s with the
+    subnormal weights flushed after every step, 0.23 s with this after every step.  A
+    weight below 1e-30 moves an output by at most fan-in x |input| x 1e-30, far under
+    float32's rounding of any output above 1e-20.  Half precisions are left alone: their
+    smallest normal (6e-5 in float16) is not negligible.  Called on every loaded model and
+    after every optimizer step (~7 ms of a ~230 ms L2G step).
     """
     for p in model.parameters():
         if p.dtype in (torch.float32, torch.float64):
-            p.masked_fill_(p.abs() < torch.finfo(p.dtype).tiny, 0.0)
+            p.masked_fill_(p.abs() < below, 0.0)
     return model
 
 
@@ -104,7 +112,7 @@ def from_payload(payload: dict, path: str | os.PathLike, kind: str, build: Calla
         first = str(exc).splitlines()[0]
         raise ValueError(f"{path}: weights do not match the {kind} config "
                          f"(encoder={config.get('encoder')!r}): {first}") from None
-    flush_subnormal_(model)
+    flush_tiny_(model)
     if isinstance(map_location, (str, torch.device)):
         model.to(map_location)
     return model, dict(payload.get("extra") or {})

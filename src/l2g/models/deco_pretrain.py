@@ -259,12 +259,12 @@ def pretrain(encoder: DeCoEncoder, shapes: Sequence[np.ndarray], epochs: int,
             lc = contrastive_loss(enc, to_t(v1), to_t(v2), temperature, lab)
             (ld + lc).backward()
             opt.step()
+            checkpoint.flush_tiny_(enc)
             ld, lc = ld.item(), lc.item()
             history["denoise_steps"].append(ld)
             history["contrastive_steps"].append(lc)
             d_sum += ld
             c_sum += lc
-        checkpoint.flush_subnormal_(enc)
         record = {"epoch": epoch, "denoise": d_sum / len(batches),
                   "contrastive": c_sum / len(batches)}
         history["denoise"].append(record["denoise"])
