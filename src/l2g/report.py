@@ -23,7 +23,8 @@ import numpy as np
 import pandas as pd
 
 from l2g import claims as C
-from l2g.metrics import COUNT_COLUMNS, METRICS, TOP_PERCENTS, summarize
+from l2g.geometry import quat_to_matrix
+from l2g.metrics import COUNT_COLUMNS, METRICS, TOP_PERCENTS, match_matrix, summarize
 
 TOPS = [f"top{p}" for p in TOP_PERCENTS]
 METHOD_NAMES = {"l2g": "L2G", "gpnet": "GPNet"}
@@ -530,9 +531,7 @@ def object_outcomes(pred, grasps_of) -> pd.DataFrame:
     positive annotated grasp within the rule's thresholds; NaN when none is), and
     failure_share (the object's share of the run's failed grasps).
     """
-    from l2g.evaluate import HEADLINE_SYMMETRIC
-    from l2g.geometry import quat_to_matrix
-    from l2g.metrics import match_matrix
+    from l2g.evaluate import HEADLINE_SYMMETRIC   # (l2g.evaluate imports torch)
 
     status = np.asarray(pred["status"])
     unknown = sorted(set(np.unique(status).tolist()) - set(OUTCOMES))
@@ -554,8 +553,9 @@ def object_outcomes(pred, grasps_of) -> pd.DataFrame:
             closing = quat_to_matrix(quats[matched])[:, :, 0]
             along = np.abs(((centers[matched] - gt_c[nearest]) * closing).sum(axis=-1))
             offset = 1000.0 * float(np.median(along))
-        rows.append({"shape": shape, "grasps": int(sel.sum()), "annotated_success": float(pos.mean()) if len(pos)
-                     else np.nan, "rule_based_success": float(matched.mean()),
+        annotated = float(pos.mean()) if len(pos) else np.nan
+        rows.append({"shape": shape, "grasps": int(sel.sum()), "annotated_success": annotated,
+                     "rule_based_success": float(matched.mean()),
                      **{name: float(np.mean(st == code)) for code, name in OUTCOMES.items()},
                      "axis_offset_mm": offset, "failed": int(np.sum(st != 0))})
     columns = ["shape", "grasps", "annotated_success", "rule_based_success", *OUTCOMES.values(),
