@@ -15,8 +15,9 @@ pipeline's ``models/<run>.pt`` (the same seed trains bitwise the same weights).
 ``--epochs-factors 3,6`` also trains the L2G runs 6 x ``train.epochs`` epochs instead of
 params.yaml's ``l2g.epochs_factor`` (3; the learning-rate halvings and the validations
 stretched with it, as in the pipeline), as rows ``<run>_x6``: does a longer run than the
-default scale's move the results?  GPNet runs are scored once.  Long runs slow down on a
-CPU (subnormal activations in the matrix products: see the README's inference cost).
+default scale's move the results?  GPNet runs are scored once.  Before eb461e7 long runs
+slowed down 3x on a CPU (tiny weights of unused units, products in the subnormal range:
+see the README's inference cost); ``benchmarks/training.py --state`` times it.
 
 Prints one row per run and seed (simulation success and coverage at top 10/30/50/100 %,
 grasps per view), the classifier's final validation BCE and recall (from the checkpoint's

@@ -12,6 +12,15 @@ fastest step: the machine is shared, the minimum is the least disturbed figure; 
 is the process CPU time of a step, all threads together) and the
 projected training time of ``epochs x views_per_epoch`` steps at the median (L2G:
 ``l2g.epochs_factor`` times the epochs, as the pipeline trains it).
+
+    python benchmarks/training.py --state models/l2g_deco_x12.pt.resume [--steps 100]
+
+Instead times training steps from a long run's resume state (the weights and Adam's
+moments as saved, nothing flushed at load) under each rule for tiny weights, applied
+after every step (``l2g.models.checkpoint.flush_tiny_``): none, the subnormal ones only
+(|w| < 1.2e-38, the rule before eb461e7) and |w| < 1e-30 (the training loop's rule).  A
+resume file stays beside the checkpoint while a run is unfinished: stop
+``benchmarks/seed_variance.py --runs l2g_deco --epochs-factors 12`` after epoch ~100.
 """
 from __future__ import annotations
 
@@ -25,6 +34,7 @@ import torch
 from l2g.config import load_params
 from l2g.data.dataset import ViewDataset
 from l2g.data.layout import GPNetData
+from l2g.models import checkpoint
 from l2g.train import build_model, epochs_factor, resolve_device
 
 
@@ -40,8 +50,11 @@ def main() -> None:
     ap.add_argument("--device", default=None, help="override train.device (auto, cpu, cuda)")
     ap.add_argument("--runs", default="l2g_deco,l2g_deco_variant,gpnet_pointnet2,gpnet_deco")
     ap.add_argument("--profile", action="store_true", help="also print the top operators per run")
+    ap.add_argument("--state", default=None, help="an L2G resume file: time the tiny-weight rules from it")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    if args.state:
+        return compare_flush_rules(args)
     params = load_params(scale=args.scale)
     if args.proposals:
         params = dataclasses.replace(params, gpnet=dataclasses.replace(
@@ -88,6 +101,49 @@ def main() -> None:
                 out = model.loss(ds.example(0, rng))
                 out["total"].backward()
             print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=12))
+
+
+FLUSH_RULES = {"none": 0.0, "subnormal (|w| < 1.2e-38)": float(torch.finfo(torch.float32).tiny),
+               "tiny (|w| < 1e-30)": checkpoint.TINY_WEIGHT}
+
+
+def compare_flush_rules(args) -> None:
+    """Seconds per training step from a resume state under each rule of FLUSH_RULES."""
+    from l2g.models.l2g import L2G
+    from l2g.train import _optimizer
+
+    payload = checkpoint.read(args.state)
+    if payload.get("kind") != "l2g" or "optimizer" not in (payload.get("extra") or {}):
+        raise SystemExit(f"{args.state}: not an L2G resume file (an unfinished run's <model>.pt.resume)")
+    extra = payload["extra"]
+    fp = extra["fingerprint"]
+    data = GPNetData(args.data)
+    ds = ViewDataset(data, fp.get("train_shapes", data.train_shapes), n_points=int(fp["n_points"]),
+                     cls_grasps=int(fp["cls_grasps"]), cls_positive_ratio=float(fp["cls_positive_ratio"]),
+                     progress=False)
+    print(f"{args.state}: epoch {extra['epoch']}, {args.steps} steps per rule after {args.warmup} untimed, "
+          f"{args.threads} threads")
+    print(f"{'rule (after every step)':<28} {'s/step':>7} {'min s':>6} {'weights in (0, 1e-30) at the end':>33}")
+    for rule, below in FLUSH_RULES.items():
+        model = L2G(**payload["config"])
+        model.load_state_dict(payload["state_dict"])        # as saved: no flush at load
+        model.train()
+        opt, _ = _optimizer(model, fp["lr"], fp["weight_decay"], fp.get("temperature_lr"))
+        opt.load_state_dict(extra["optimizer"])
+        rng, times = np.random.default_rng(0), []
+        for s in range(args.steps + args.warmup):
+            batch = ds.example(int(rng.integers(len(ds))), rng)
+            t0 = time.perf_counter()
+            out = model.loss(batch)
+            opt.zero_grad(set_to_none=True)
+            out["total"].backward()
+            opt.step()
+            if below:
+                checkpoint.flush_tiny_(model, below)
+            if s >= args.warmup:
+                times.append(time.perf_counter() - t0)
+        tiny = sum(int(((p != 0) & (p.abs() < checkpoint.TINY_WEIGHT)).sum()) for p in model.parameters())
+        print(f"{rule:<28} {np.median(times):7.3f} {min(times):6.3f} {tiny:33d}")
 
 
 def _sync(device: torch.device) -> None:
