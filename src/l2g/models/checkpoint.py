@@ -26,13 +26,14 @@ TINY_WEIGHT = 1e-30
 def flush_tiny_(model: nn.Module, below: float = TINY_WEIGHT) -> nn.Module:
     """Set the float32 / float64 parameters with ``|w| < below`` (1e-30) to zero.
 
-    Adam with weight decay drives the weights of unused units towards zero, geometrically,
-    and x86 CPUs compute with subnormal numbers (below ~1.2e-38 in float32) up to 100x
-    slower.  Flushing only the subnormal weights is not enough: a weight of 1e-35 is
-    normal, but its products with the layer's inputs are subnormal.  Measured on the
-    state of a 144-epoch L2G-DeCo run at epoch 109 (1.2 M of the 1.6 M weights of its
-    regressor's neighbourhood kernel below 1e-20): a training step took 0.79 s with the
-    subnormal weights flushed after every step, 0.23 s with this after every step.  A
+    Adam with weight decay drives the weights of unused units towards zero, and x86 CPUs
+    compute with subnormal numbers (below ~1.2e-38 in float32) up to 100x slower.
+    Flushing only the subnormal weights is not enough: a weight of 1e-35 is normal, but
+    its products with the layer's inputs are subnormal.  Measured on the state of a
+    144-epoch L2G-DeCo run at epoch 109 (1.2 M of the 1.6 M weights of its regressor's
+    neighbourhood kernel below 1e-20; ``benchmarks/training.py --state``): a training
+    step took 0.92 s with the subnormal weights flushed after every step, 0.29 s with
+    this after every step.  A
     weight below 1e-30 moves an output by at most fan-in x |input| x 1e-30, far under
     float32's rounding of any output above 1e-20.  Half precisions are left alone: their
     smallest normal (6e-5 in float16) is not negligible.  Called on every loaded model and
