@@ -25,6 +25,7 @@ import pandas as pd
 from l2g import claims as C
 from l2g.geometry import quat_to_matrix
 from l2g.metrics import COUNT_COLUMNS, METRICS, TOP_PERCENTS, match_matrix, summarize
+from l2g.sim.protocol import Status
 
 TOPS = [f"top{p}" for p in TOP_PERCENTS]
 METHOD_NAMES = {"l2g": "L2G", "gpnet": "GPNet"}
@@ -515,8 +516,8 @@ def figure_5_1(params, data_root, runs=("gpnet_pointnet2", "l2g_deco"), out_dir:
 
 
 # --------------------------------------------------------------------------- where success is lost
-#: Simulator statuses (l2g.sim.Status) -> outcome columns of :func:`object_outcomes`.
-OUTCOMES = {0: "success", 1: "collide_ground", 2: "collide_object", 3: "untouched", 5: "fallen", 6: "timeout"}
+#: Simulator status codes -> outcome columns of :func:`object_outcomes` (success, collide_ground, ...).
+OUTCOMES = {int(s): s.name.lower() for s in Status}
 
 
 def object_outcomes(pred, grasps_of) -> pd.DataFrame:
