@@ -59,7 +59,7 @@ def load_cloud(path: str | Path, remove_table: bool = False) -> np.ndarray:
 
 def predict_cloud(points: np.ndarray, model_path: str | Path | None = None, top_k: int | None = None,
                   n_points: int | None = None, seed: int = 0) -> dict:
-    """Grasps for one cloud with an L2G or GPNet checkpoint (default: the shipped L2G-DeCo).
+    """Grasps for one cloud with an L2G or GPNet checkpoint (default: models/l2g_deco.pt, which `dvc repro` trains).
 
     The cloud is subsampled to the point count the model was trained with (recorded in
     the checkpoint; 1024 when it is not), so the neighbourhoods have the density it knows.
@@ -107,7 +107,7 @@ def predict_main(args) -> int:
 def add_predict_parser(subparsers) -> None:
     p = subparsers.add_parser("predict", help="grasps for a point cloud with a trained model")
     p.add_argument("--cloud", required=True, help=".npy / .ply / .pcd / .xyz, metres, z up, table at z = 0")
-    p.add_argument("--model", default=None, help="L2G or GPNet checkpoint (default: the shipped L2G-DeCo)")
+    p.add_argument("--model", default=None, help="L2G or GPNet checkpoint (default: models/l2g_deco.pt, which `dvc repro` trains)")
     p.add_argument("--out", required=True, help="output .npz (centers, quaternions, widths, contacts, scores)")
     p.add_argument("--html", default=None, help="also write a self-contained meshcat page")
     p.add_argument("--top", type=int, default=None, help="keep the K best grasps")
