@@ -59,7 +59,8 @@ def load_cloud(path: str | Path, remove_table: bool = False) -> np.ndarray:
 
 def predict_cloud(points: np.ndarray, model_path: str | Path | None = None, top_k: int | None = None,
                   n_points: int | None = None, seed: int = 0) -> dict:
-    """Grasps for one cloud with an L2G or GPNet checkpoint (default: models/l2g_deco.pt, which `dvc repro` trains).
+    """Grasps for one cloud with an L2G or GPNet checkpoint (default: models/l2g_deco.pt,
+    which `dvc repro` trains).
 
     The cloud is subsampled to the point count the model was trained with (recorded in
     the checkpoint; 1024 when it is not), so the neighbourhoods have the density it knows.
