@@ -60,6 +60,19 @@ def test_bootstrap_is_paired_seeded_and_deterministic():
     assert C.paired_difference(noisy, a, seed=3) != C.paired_difference(noisy, a, seed=4)
 
 
+def test_interval_is_the_95_percent_bootstrap_of_the_mean_difference():
+    """Differences of +-0.1 over 30 objects (mean 0.05, sd 0.1): the mean of 30 resampled
+    objects has a standard error of 0.1 / sqrt(30), so its central 95 % spans
+    +-1.96 of them (a 90 % interval would span +-1.64, a 50 % one +-0.67)."""
+    a = pd.Series(np.linspace(0, 1, 30), index=SHAPES)
+    d = 0.05 + np.where(np.arange(30) % 2, 0.1, -0.1)
+    est, lo, hi = C.paired_difference(a + d, a, seed=0)
+    assert est == pytest.approx(0.05)
+    half = 1.96 * 0.1 / np.sqrt(30)
+    assert (hi - lo) / 2 == pytest.approx(half, rel=0.08)
+    assert (lo + hi) / 2 == pytest.approx(0.05, abs=0.2 * half)
+
+
 def test_nan_objects_are_left_out_like_the_averages():
     a = pd.Series([1.0, np.nan, 1.0, 1.0], index=SHAPES[:4])
     b = pd.Series([0.0, 0.0, 0.0, 0.0], index=SHAPES[:4])

@@ -432,6 +432,25 @@ def test_score_grasps_gives_the_scores_predict_gives_its_own_grasps(variant):
         model.score_grasps(np.zeros((0, 3)), pred["contacts"], cos)
 
 
+@pytest.mark.parametrize("variant", [False, True])
+def test_only_the_classifier_variant_sees_the_first_contact(variant):
+    """Same neighbourhood, c2 and pitch, another c1: the variant's logits change (it takes
+    c1 as input, Table 5.4), the base model's do not."""
+    model = small_model(classifier_variant=variant)
+    torch.manual_seed(1)
+    nbr = torch.randn(1, 5, model.config["neighbourhood"], 128)
+    c1, c2, cos = torch.rand(5, 3) - 0.5, torch.rand(5, 3) - 0.5, torch.rand(5) * 2 - 1
+    with torch.no_grad():
+        a = model._classify(nbr, c1, c2, cos)
+        b = model._classify(nbr, c1 + 0.3, c2, cos)
+        c = model._classify(nbr, c1, c2 + 0.3, cos)
+    assert (a - c).abs().max() > 1e-4                 # both models see c2
+    if variant:
+        assert (a - b).abs().max() > 1e-4
+    else:
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
 # --------------------------------------------------------------------------- checkpoints
 def test_checkpoint_round_trip(tmp_path, batch):
     model = confident_model(classifier_variant=True)

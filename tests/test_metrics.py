@@ -84,6 +84,16 @@ def test_filter_predictions_drops_and_sorts():
     assert f["scores"].tolist() == [0.9, 0.8]
 
 
+def test_filter_predictions_reorders_every_field_with_its_score_and_keeps_exactly_half():
+    g = {"scores": np.array([0.5, 0.7, 0.4999, 0.9]), "widths": np.full(4, 0.05),
+         "centers": np.array([[0.0, 0, 0.01], [0.1, 0, 0.01], [0.2, 0, 0.01], [0.3, 0, 0.01]]),
+         "quaternions": np.stack([IDENTITY, quat_about_z(10), quat_about_z(20), quat_about_z(30)])}
+    f = M.filter_predictions(g)
+    assert f["scores"].tolist() == [0.9, 0.7, 0.5]           # 0.5 is kept, 0.4999 is not
+    np.testing.assert_array_equal(f["centers"][:, 0], [0.3, 0.1, 0.0])
+    np.testing.assert_array_equal(f["quaternions"], g["quaternions"][[3, 1, 0]])
+
+
 def test_summarize_averages_views_then_shapes():
     rows = []
     for shape, values in (("a", [1.0, 0.0]), ("b", [1.0])):   # shape a: 0.5; shape b: 1.0
@@ -164,3 +174,13 @@ def test_plain_rotation_distance_does_not_match_the_flipped_gripper():
     args = (np.zeros((1, 3)), flipped, np.zeros((1, 3)), IDENTITY[None])
     assert M.match_matrix(*args, symmetric=True)[0, 0]
     assert not M.match_matrix(*args, symmetric=False)[0, 0]
+
+
+def test_view_metrics_follow_the_rotation_distance_they_are_given():
+    """The only prediction is the ground truth's half-turned twin: a match with the
+    symmetric distance only (the variant tables pass symmetric=False for the headline)."""
+    flipped = quat_multiply(quat_about_z(10), HALF_TURN_Z)[None]
+    args = (np.zeros((1, 3)), flipped, np.array([True]), np.zeros((1, 3)), IDENTITY[None])
+    for symmetric, expected in ((True, 1.0), (False, 0.0)):
+        out = M.view_metrics(*args, symmetric=symmetric)
+        assert out[("rule_based_success", 100)] == expected and out[("coverage", "k1")] == expected

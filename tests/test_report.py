@@ -143,6 +143,37 @@ def test_build_report(evaluated):
     assert metrics["timing_mean_s"]["speedup_l2g_over_gpnet"] == 50.0
 
 
+def test_claims_read_the_split_and_the_rule_each_claim_is_about():
+    """Table 5.2's claim is about the shift objects and "most" quantities; Table 5.4's about
+    the variant against the base model.  L2G wins every test quantity; on the shift
+    objects it loses some metrics, and the variant loses to the base on two of three."""
+    params = load_params(ROOT / "params.yaml", "smoke")
+    levels = {"gpnet_pointnet2": 0.3, "gpnet_deco": 0.35, "l2g_deco": 0.7, "l2g_deco_variant": 0.72}
+
+    def losing(df, metrics, by):
+        df = df.copy()
+        df.loc[df["metric"].isin(metrics), list(PERCENT_COLUMNS)] -= by
+        return df
+
+    timing = pd.DataFrame([{"method": m, "shape": s, "seconds": t * (1 + 0.1 * i)}
+                           for m, t in (("GPNet", 1.0), ("L2G", 0.02)) for i, s in enumerate(SHAPES)])
+    thesis = R.load_thesis()
+
+    def verdicts(shift_losses, variant_losses):
+        per_view = {(run, split): _per_view(level) for run, level in levels.items() for split in ("test", "shift")}
+        per_view[("l2g_deco", "shift")] = losing(per_view[("l2g_deco", "shift")], shift_losses, 0.6)
+        per_view[("l2g_deco_variant", "test")] = losing(per_view[("l2g_deco_variant", "test")],
+                                                        variant_losses, 0.1)
+        return {c.key: c.verdict for c in R.build_claims(params, per_view, timing, thesis)}
+
+    v = verdicts(["rule_based_success", "coverage"], ["coverage", "simulation_success"])
+    assert v["table_5_1"] == "holds" and v["speed"] == "holds"
+    assert v["table_5_2"] == "does not hold"        # 8 of its 12 shift quantities below
+    assert v["table_5_4"] == "does not hold"        # 8 of 12 below
+    v = verdicts(["coverage"], ["simulation_success"])
+    assert v["table_5_2"] == "holds" and v["table_5_4"] == "holds"     # "most": 8 of 12 above
+
+
 def test_build_report_same_bytes_twice(evaluated):
     tmp_path, _ = evaluated
     params = load_params(ROOT / "params.yaml", "smoke")

@@ -47,6 +47,36 @@ def test_examples_put_the_visible_contact_first_and_keep_the_ratio(tiny_data):
         assert (ex["pos_cos"].abs() <= 1).all()
 
 
+class _TwoGraspData:
+    """One shape, one view: grasp 0 has both contacts in the cloud, grasp 1 only its
+    contact 1; both succeed."""
+    contacts = np.array([[[0.0, 0, 0.03], [0.04, 0, 0.03]], [[0.5, 0.5, 0.5], [0.0, 0.02, 0.03]]])
+
+    def grasps(self, shape):
+        n = len(self.contacts)
+        return {"contacts": self.contacts, "success": np.ones(n, bool), "cos": np.array([0.2, -0.4]),
+                "centers": self.contacts.mean(axis=1), "quats": np.tile([1.0, 0, 0, 0], (n, 1)),
+                "widths": np.full(n, 0.04)}
+
+    def num_views(self, shape):
+        return 1
+
+    def cloud(self, shape, view):
+        filler = np.random.default_rng(0).uniform(-0.02, 0.06, (20, 3)) + [0, 0.1, 0]
+        return np.concatenate([self.contacts[0], self.contacts[1, 1:], filler])
+
+
+def test_a_grasp_with_both_contacts_visible_is_an_example_in_either_orientation():
+    ds = ViewDataset(_TwoGraspData(), ["s"], n_points=16, cls_grasps=4, progress=False)
+    (view,) = ds.views
+    np.testing.assert_array_equal(view.visible, [0, 1, 0])
+    np.testing.assert_array_equal(view.swap, [False, True, True])
+    ex = ds.example(0, np.random.default_rng(0))
+    c = _TwoGraspData.contacts
+    np.testing.assert_allclose(ex["pos_contacts"].numpy(), [c[0], c[1, ::-1], c[0, ::-1]], atol=1e-7)
+    np.testing.assert_allclose(ex["pos_cos"].numpy(), [0.2, -0.4, 0.2], atol=1e-7)   # pitch unchanged
+
+
 def _model():
     torch.manual_seed(0)
     return L2G(encoder="pointnet", n_samples=16, neighbourhood=8)
@@ -169,6 +199,26 @@ def test_temperature_has_its_own_clock(tiny_data, tmp_path):
     train(slow, "l2g", ds, None, epochs=2, lr=1e-5, checkpoint=tmp_path / "s.pt", **kw)
     # six Adam steps move t by about six times its rate
     assert 1.0 - fast.temperature.item() > 0.15 and 1.0 - slow.temperature.item() < 1e-3
+
+
+def test_learning_rate_halves_on_schedule_but_the_temperature_keeps_its_rate(tiny_data, tmp_path, monkeypatch):
+    """lr halved every 2 epochs (history["lr"]); the temperature's group keeps its own rate
+    and has no weight decay, while the rest decays."""
+    import l2g.train as T
+    built = []
+    original = T._optimizer
+    monkeypatch.setattr(T, "_optimizer", lambda *a, **k: built.append(original(*a, **k)) or built[-1])
+    ds = ViewDataset(tiny_data, tiny_data.train_shapes, n_points=128, cls_grasps=32, progress=False)
+    model = _model()
+    history = train(model, "l2g", ds, None, epochs=4, views_per_epoch=1, lr=1e-3, weight_decay=1e-4,
+                    lr_halve_every=2, seed=0, temperature_lr=2e-2, checkpoint=tmp_path / "lr.pt",
+                    progress=False)
+    assert history["lr"].tolist() == pytest.approx([1e-3, 1e-3, 5e-4, 5e-4])
+    (optimizer, groups), = built
+    rest, temp = optimizer.param_groups
+    assert groups == 2 and temp["params"] == [model.temperature]
+    assert temp["lr"] == pytest.approx(2e-2) and temp["weight_decay"] == 0.0
+    assert rest["lr"] == pytest.approx(2.5e-4) and rest["weight_decay"] == 1e-4
 
 
 def test_device_auto_and_the_convergence_summary():

@@ -157,6 +157,10 @@ def test_visible_grasps_with_swap():
     idx, swap = V.visible_grasps(cloud, contacts)
     np.testing.assert_array_equal(idx, [0, 1, 3])
     np.testing.assert_array_equal(swap, [False, True, False])
+    idx, swap, both, point = V.visible_grasps(cloud, contacts, details=True)
+    np.testing.assert_array_equal(idx, [0, 1, 3])
+    np.testing.assert_array_equal(both, [False, False, True])
+    np.testing.assert_array_equal(point, [0, 1, 2])     # nearest to the visible (first) contact
     idx, swap = V.visible_grasps(cloud, contacts, tol=0.004)
     np.testing.assert_array_equal(idx, [0, 1, 3, 4])
     idx, swap = V.visible_grasps(np.zeros((0, 3)), contacts)

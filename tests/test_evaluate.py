@@ -1,0 +1,89 @@
+"""The evaluation path (l2g.evaluate) on cases whose answer is known: real simulator
+verdicts written back to the right records, and the per-view rows scored from them."""
+import numpy as np
+import pandas as pd
+import pytest
+import trimesh
+
+from l2g import evaluate as E
+from l2g.geometry import contacts_to_grasp, quat_multiply
+
+IDENTITY = np.array([1.0, 0, 0, 0])
+HALF_TURN_Z = np.array([0.0, 0, 0, 1])     # the gripper turned 180 deg about its approach axis
+
+
+def _record(shape, view, centers, quats, status, scores=None):
+    n = len(centers)
+    status = np.asarray(status, np.int8)
+    return {"shape": shape, "view": view, "seconds": 0.0, "centers": np.asarray(centers, float).reshape(n, 3),
+            "quaternions": np.asarray(quats, float).reshape(n, 4), "widths": np.full(n, 0.05),
+            "scores": np.linspace(0.9, 0.6, n) if scores is None else np.asarray(scores, float),
+            "status": status, "sim_success": status == 0}
+
+
+def test_simulate_records_writes_each_verdict_back_to_its_own_record(tmp_path):
+    """A 4 x 6 x 8 cm box: a top-down grasp across its 4 cm side succeeds (0), one in
+    the air beside it touches nothing (3), one sunk into the table collides with it (1).
+    Split over three records (one empty), each record gets its own grasps' verdicts."""
+    box = trimesh.creation.box((0.04, 0.06, 0.08))
+    box.apply_translation([0, 0, 0.04])
+    box.export(tmp_path / "cuboid.obj")
+    c1 = np.array([[-0.02, 0, 0.045], [0.13, 0, 0.045], [0.13, 0, 0.0]])
+    centers, quats, widths = contacts_to_grasp(c1, c1 + [0.04, 0, 0], np.zeros(3))
+    records = [{"shape": "cuboid", "view": v, "centers": centers[idx], "quaternions": quats[idx],
+                "widths": widths[idx]} for v, idx in enumerate(([2, 0], [], [1]))]
+    E.simulate_records(records, tmp_path, progress=False)
+    assert [r["status"].tolist() for r in records] == [[1, 0], [], [3]]
+    assert [r["sim_success"].tolist() for r in records] == [[False, True], [], [False]]
+
+
+class _Data:
+    """Two shapes' annotations: `a` has a positive grasp at the origin, a positive one
+    at x = 0.1 m and a failed one at x = 0.3 m; `b` has no positive grasp at all."""
+
+    def grasps(self, shape):
+        if shape == "a":
+            return {"centers": np.array([[0, 0, 0.0], [0.1, 0, 0], [0.3, 0, 0]]),
+                    "quats": np.tile(IDENTITY, (3, 1)), "success": np.array([True, True, False])}
+        return {"centers": np.array([[0.3, 0, 0.0]]), "quats": IDENTITY[None], "success": np.array([False])}
+
+
+def _rows(df, shape, view, metric):
+    return df[(df["shape"] == shape) & (df["view"] == view) & (df["metric"] == metric)].iloc[0]
+
+
+def test_score_records_on_a_hand_built_case():
+    flipped = quat_multiply(IDENTITY, HALF_TURN_Z)
+    records = [
+        # view 0 of a: on gt 0 (sim ok), on the failed gt only (sim fails), the half-turned gt 1 (sim ok)
+        _record("a", 0, [[0, 0, 0], [0.3, 0, 0], [0.1, 0, 0]], [IDENTITY, IDENTITY, flipped], [0, 2, 0]),
+        _record("a", 1, np.zeros((0, 3)), np.zeros((0, 4)), []),               # no grasp
+        _record("b", 0, [[0.3, 0, 0]], [IDENTITY], [0]),                        # no positive ground truth
+    ]
+    per_view, precision = E.score_records(records, _Data())
+    a0 = lambda m: _rows(per_view, "a", 0, m)  # noqa: E731
+    # Headline protocol: the plain rotation distance, so the half-turned grasp matches nothing,
+    # and the failed annotation is no ground truth.
+    assert a0("rule_based_success")["top100"] == pytest.approx(1 / 3)
+    assert a0("coverage")["top100"] == pytest.approx(1 / 2)
+    assert a0("simulation_success")["top100"] == pytest.approx(2 / 3)
+    assert a0("simulation_success")["top10"] == 1.0 and a0("rule_based_success")["top10"] == 1.0
+    assert _rows(per_view, "a", 1, "simulation_success")[["top10", "top100"]].isna().all()  # left out
+    b0 = lambda m: _rows(per_view, "b", 0, m)  # noqa: E731
+    assert np.isnan(b0("rule_based_success")["top100"]) and np.isnan(b0("coverage")["top100"])
+    assert b0("simulation_success")["top100"] == 1.0
+    # precision-coverage at the lowest threshold: every grasp, 3 of 4 succeed in simulation
+    first = precision.iloc[0]
+    assert first["n"] == 4 and first["precision"] == pytest.approx(3 / 4)
+
+
+def test_variant_rows_score_empty_views_zero_and_follow_the_rotation_distance():
+    flipped = quat_multiply(IDENTITY, HALF_TURN_Z)
+    records = [_record("a", 0, [[0.1, 0, 0]], [flipped], [0]),
+               _record("a", 1, np.zeros((0, 3)), np.zeros((0, 4)), [])]
+    for symmetric, expected in ((False, 0.0), (True, 1.0)):
+        rows = pd.DataFrame(E.variant_rows(records, _Data(), "v", symmetric=symmetric))
+        assert _rows(rows, "a", 0, "rule_based_success")["k1"] == expected
+        empty = _rows(rows, "a", 1, "simulation_success")
+        assert empty["top10"] == 0.0 and empty["n_grasps"] == 0 and empty["variant"] == "v"
+    assert E.HEADLINE_SYMMETRIC is False        # GPNet's evaluator: the plain rotation distance
