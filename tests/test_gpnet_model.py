@@ -109,9 +109,13 @@ def test_training_targets_follow_the_gpnet_scheme():
     # offsets point from the anchor to a successful centre on that contact
     ok = batch["gt_labels"].numpy() > 0.5
     target = anchors[t["reg_anchor"]] + 0.038 * t["reg_offset"]
-    for c, x in zip(t["reg_contact"], target):
+    for c, a, x in zip(t["reg_contact"], t["reg_anchor"], target):
         mine = visible & ok & (contact_pt == c)
         assert np.linalg.norm(centres[mine] - x, axis=-1).min() < 1e-5
+        # ... the nearest one to the anchor
+        to_anchor = np.linalg.norm(centres[mine] - anchors[a], axis=-1)
+        assert np.linalg.norm(x - anchors[a]) == pytest.approx(to_anchor.min(), abs=1e-6)
+    assert len(t["reg_contact"]) > 0
     # angle targets: the pitch cosines of every successful grasp on that contact with that centre
     cos = g.grasp_to_contacts(centres, batch["gt_quats"].numpy(), batch["gt_widths"].numpy())[2]
     for r, (c, x) in enumerate(zip(t["reg_contact"], target)):
@@ -299,6 +303,39 @@ def test_predict_outputs_are_valid():
     assert empty["centers"].shape == (0, 3) and empty["n_proposals"] == out["n_proposals"]
     with pytest.raises(ValueError):
         model.predict(np.zeros((5, 2)))
+
+
+def test_predicted_centres_decode_the_offset_as_training_scales_it():
+    """A constant offset v out of the regressor: every centre is an anchor + 0.038 m * v,
+    the scale of the training targets (positive_radius)."""
+    torch.manual_seed(0)
+    pts, _ = cylinder_view(n=250)
+    model = GPNet(**SMALL)
+    v = torch.tensor([0.3, -0.2, 0.1])
+    with torch.no_grad():
+        model.prop_head[-1][-1].bias.fill_(20.0)
+        model.cls_head[-1][-1].bias.fill_(20.0)
+        model.offset_head[-1].weight.zero_()
+        model.offset_head[-1].bias.copy_(torch.atanh(v))
+    raw = model.predict(pts, nms=False)
+    anchors = make_anchors(torch.tensor(pts, dtype=torch.float32)).numpy()
+    assert len(raw["centers"]) > 0
+    implied = raw["centers"] - 0.038 * v.numpy()
+    d = np.linalg.norm(implied[:, None] - anchors[None], axis=-1).min(axis=1)
+    assert d.max() < 1e-5
+
+
+def test_gpnet_neighbourhood_ranks_by_distance_inflated_along_the_anchor_direction():
+    """Ranked by |p - c| (1 + |cos|) with the contact-to-anchor direction: a point 3.5 mm
+    along it (7 mm) ranks after one 4 mm across it (4 mm); one 12 mm away is beyond the
+    11 mm radius and its slot repeats the best point, the contact itself."""
+    from l2g.models.gpnet import _neighbourhood
+    points = torch.tensor([[0.0, 0, 0], [0.0035, 0, 0], [0, 0.004, 0], [0, 0.012, 0]])
+    contacts, toward = points[:1], torch.tensor([[0.05, 0, 0]])
+    candidates = torch.tensor([[0, 1, 2, 3]])
+    idx = _neighbourhood(points, contacts, toward, candidates, k=4, radius=0.011)
+    assert idx.tolist() == [[0, 2, 1, 0]]
+    assert _neighbourhood(points, contacts, toward, candidates, k=6, radius=0.011).tolist() == [[0, 2, 1, 0, 0, 0]]
 
 
 # --------------------------------------------------------------------------- checkpoints
