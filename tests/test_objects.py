@@ -101,6 +101,9 @@ def test_full_benchmark(full):
         assert 0.013 <= s.mesh.extents.min() and s.mesh.extents.max() <= 0.15, s.name
     ext = np.concatenate([s.mesh.extents for s in full if s.split != "shift"])
     assert 0.05 < np.median(ext) < 0.09
+    # the test objects are drawn afresh, not copies of training objects
+    train_sizes = {tuple(np.round(s.mesh.extents, 9)) for s in full if s.split == "train"}
+    assert not any(tuple(np.round(s.mesh.extents, 9)) in train_sizes for s in full if s.split == "test")
 
 
 def test_shift_set(full):

@@ -5,7 +5,7 @@ from pathlib import Path
 
 from l2g.config import load_params
 from l2g.data.layout import GPNetData
-from l2g.data.prepare import prepare_benchmark
+from l2g.data.prepare import PRETRAIN_POINTS, prepare_benchmark, write_pretraining_shapes
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,3 +28,9 @@ def test_same_seed_same_files_and_readable(tmp_path):
     assert len(data.train_shapes) == 3 and len(data.test_shapes) == 2 and len(data.shift_shapes) == 1
     assert a["candidates"].sum() == sum(len(data.grasps(s)["success"]) for s in a["name"])
     assert len(c) == 6
+    assert [data.num_views(s) for s in data.train_shapes] == [2, 2, 2]     # train_views
+    assert [data.num_views(s) for s in data.test_shapes + data.shift_shapes] == [1, 1, 1]
+    # DeCo's unlabelled shapes: the training objects and pybullet_data meshes, never test or shift
+    shapes = write_pretraining_shapes(tmp_path / "pre.npz", tmp_path / "a", n_extra=1, seed=3)
+    assert list(shapes["sources"]) == [f"train:{s}" for s in data.train_shapes] + ["pybullet_data:0"]
+    assert shapes["points"].shape == (4, PRETRAIN_POINTS, 3)
