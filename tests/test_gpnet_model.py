@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from l2g import geometry as g
+from l2g.data.views import visible_grasps
 from l2g.models.gpnet import (GPNet, grasp_nms, load_checkpoint, make_anchors,
                               make_proposals, save_checkpoint)
 
@@ -123,6 +124,24 @@ def test_training_targets_follow_the_gpnet_scheme():
         np.testing.assert_allclose(np.sort(t["ang_cos"][t["ang_row"] == r]), np.sort(cos[mine]),
                                    atol=1e-6)
     assert 0.3 * 0.9 < t["cls_label"].mean() < 0.3 * 1.1
+
+
+@pytest.mark.parametrize("label", ["candidate", "success"])
+def test_proposal_label_counts_candidates_or_only_successful_grasps(label):
+    """A positive proposal has a visible grasp centre of its contact within 38 mm of its
+    anchor: any annotated candidate (GPNet's default), or a successful one only."""
+    pts, batch = cylinder_view()
+    t = GPNet(**SMALL, proposal_label=label)._targets(pts, batch)
+    a1, a2, _ = g.grasp_to_contacts(batch["gt_centers"].numpy(), batch["gt_quats"].numpy(),
+                                    batch["gt_widths"].numpy())
+    idx, swap, _, point = visible_grasps(pts, np.stack([a1, a2], 1), details=True)
+    centres, ok = batch["gt_centers"].numpy()[idx], batch["gt_labels"].numpy()[idx] > 0.5
+    only_failed = 0
+    for c, a in zip(t["prop_contact"][t["prop_label"] == 1], t["prop_anchor"][t["prop_label"] == 1]):
+        near = (point == c) & (np.linalg.norm(centres - t["anchors"][a], axis=-1) < 0.038)
+        assert near.any()
+        only_failed += not (near & ok).any()
+    assert (only_failed > 0) == (label == "candidate")
 
 
 def test_proposal_sample_is_one_quarter_successful_one_quarter_failed_half_negative():
