@@ -85,3 +85,24 @@ def test_missing_and_incompatible_checkpoints(scene):
     (tmp / "garbage.pt").write_bytes(b"not a checkpoint")
     r = run_cli("predict", "--cloud", tmp / "cloud.npy", "--model", tmp / "garbage.pt", "--out", tmp / "x.npz")
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_table_points_are_dropped_on_request_and_the_cloud_meets_the_trained_density(scene, monkeypatch):
+    """--remove-table drops the points at or below 2 mm; predict_cloud subsamples the cloud
+    to the point count recorded in the checkpoint's training fingerprint."""
+    from l2g.inference import load_cloud, predict_cloud
+    tmp, cloud = scene
+    table = np.column_stack([np.random.default_rng(1).uniform(-0.1, 0.1, (50, 2)), np.full(50, 0.001)])
+    np.save(tmp / "with_table.npy", np.concatenate([cloud, table]))
+    assert len(load_cloud(tmp / "with_table.npy")) == len(cloud) + 50
+    np.testing.assert_array_equal(load_cloud(tmp / "with_table.npy", remove_table=True), cloud)
+    torch.manual_seed(0)
+    model = L2G(encoder="pointnet", n_samples=8, neighbourhood=8, score_threshold=0.0)
+    save_checkpoint(model, tmp / "m64.pt", extra={"fingerprint": {"n_points": 64}})
+    seen = []
+    original = L2G.predict
+    monkeypatch.setattr(L2G, "predict", lambda self, pts, **k: seen.append(len(pts)) or original(self, pts, **k))
+    assert len(cloud) > 64
+    predict_cloud(cloud, tmp / "m64.pt")
+    predict_cloud(cloud, tmp / "m64.pt", n_points=100)
+    assert seen == [64, 100]
