@@ -87,3 +87,55 @@ def test_variant_rows_score_empty_views_zero_and_follow_the_rotation_distance():
         empty = _rows(rows, "a", 1, "simulation_success")
         assert empty["top10"] == 0.0 and empty["n_grasps"] == 0 and empty["variant"] == "v"
     assert E.HEADLINE_SYMMETRIC is False        # GPNet's evaluator: the plain rotation distance
+
+
+def test_timing_interleaves_the_runs_and_averages_the_rounds(monkeypatch):
+    """Every view is timed for both runs in turn, A B then B A; a view's time is the mean
+    of its rounds (a fake clock: run A takes 1 s in round 1 and 3 s in round 2, B 0.1 s)."""
+    from pathlib import Path
+
+    import l2g.train
+    from l2g.config import load_params
+    params = load_params(Path(__file__).resolve().parents[1] / "params.yaml", "smoke")
+    clock, calls = [0.0], []
+
+    class Model:
+        def __init__(self, name, n):
+            self.name, self.n, self.round = name, n, 0
+
+        def eval(self):
+            return self
+
+        def predict(self, points):
+            calls.append(self.name)
+            if self.name == "gpnet_pointnet2":
+                clock[0] += 1.0 if len(calls) <= 2 * n_views + 2 else 3.0
+            else:
+                clock[0] += 0.1
+            return {"centers": np.full((self.n, 3), 0.05), "widths": np.full(self.n, 0.04),
+                    "scores": np.full(self.n, 0.9), **({"n_proposals": 10} if self.n == 2 else {})}
+
+    class Data:
+        test_shapes = ["a", "b"]
+
+        def cloud(self, shape, view):
+            return np.random.default_rng(view).uniform(0, 0.05, (300, 3))
+
+        def num_views(self, shape):
+            return 2
+
+    n_views = 2 * min(params.evaluate.views, 2)
+    models = {"gpnet_pointnet2": Model("gpnet_pointnet2", 2), "l2g_deco": Model("l2g_deco", 3)}
+    monkeypatch.setattr(l2g.train, "load_model", lambda path: (models[Path(path).stem], {}))
+    monkeypatch.setattr(E, "GPNetData", lambda root: Data())
+    monkeypatch.setattr(E.time, "perf_counter", lambda: clock[0])
+    timing, per_object = E.time_runs(params, ["gpnet_pointnet2", "l2g_deco"], "unused", progress=False)
+    a, b = "gpnet_pointnet2", "l2g_deco"
+    assert calls == [a, b] + [a, b] * n_views + [b, a] * n_views       # warm-ups, round 1, round 2
+    t = timing.set_index("run")
+    assert t.loc[a, "mean_s"] == pytest.approx(2.0) and t.loc[b, "mean_s"] == pytest.approx(0.1)
+    assert t.loc[a, "method"] == "GPNet" and t.loc[a, "grasps_mean"] == 2 and t.loc[a, "proposals_mean"] == 10
+    assert t.loc[b, "grasps_mean"] == 3 and np.isnan(t.loc[b, "proposals_mean"]) and t.loc[b, "rounds"] == 2
+    assert sorted(per_object["shape"].unique()) == ["a", "b"] and len(per_object) == 4
+    with pytest.raises(ValueError, match="rounds"):
+        E.time_runs(params, [a, b], "unused", progress=False, rounds=0)

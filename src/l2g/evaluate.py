@@ -41,16 +41,21 @@ NO_NMS_CAP = 100          # GPNet without NMS: best grasps per view that are sim
 HEADLINE_SYMMETRIC = False  # GPNet's plain rotation distance
 
 
+def view_inputs(data: GPNetData, shapes: list[str], views: int, n_points: int, seed: int) -> list[tuple]:
+    """(shape, view, sampled cloud) of views 0..views-1 of each shape, all loaded up front:
+    open3d's worker threads (outlier removal) keep spinning for a while after each call
+    and would steal the cores from the timed network calls."""
+    return [(shape, v, sample_points(data.cloud(shape, v), n_points, np.random.default_rng([seed, v])))
+            for shape in shapes for v in range(min(views, data.num_views(shape)))]
+
+
 def predict_views(model, data: GPNetData, shapes: list[str], views: int, n_points: int, seed: int,
                   progress: bool = True, desc: str = "predicting", **predict_kwargs) -> list[dict]:
     """Predictions for views 0..views-1 of each shape: one record per view."""
     records = []
     model.eval()
-    # Load every cloud first: open3d's worker threads (outlier removal) keep spinning for a
-    # while after each call and would steal the cores from the timed network calls.
-    inputs = [(shape, v, sample_points(data.cloud(shape, v), n_points, np.random.default_rng([seed, v])))
-              for shape in shapes for v in range(min(views, data.num_views(shape)))]
-    for shape, v, points in tqdm(inputs, desc=desc, disable=not progress):
+    for shape, v, points in tqdm(view_inputs(data, shapes, views, n_points, seed), desc=desc,
+                                 disable=not progress):
         t0 = time.perf_counter()
         with torch.no_grad():
             grasps = model.predict(points, **predict_kwargs)
@@ -278,27 +283,50 @@ def timing_line(timing: pd.DataFrame) -> str:
     return "summary: timing: " + ", ".join(f"{m} {v:.3f} s" for m, v in t.items()) + f" per object{ratio}"
 
 
-def time_runs(params, runs: list[str], data_root: str | Path, progress: bool = True
+def time_runs(params, runs: list[str], data_root: str | Path, progress: bool = True, rounds: int = 2
               ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Table 5.3 (ours): per-object inference time of each run, same process, same machine.
-    Returns (one summary row per run, per-object rows: method, run, shape, seconds)."""
+
+    The test views are timed interleaved: on each view every run predicts in turn, in the
+    reverse order on alternate rounds (A B, then B A), so that a change in the shared
+    machine's load during the stage falls on every run alike and no run always goes
+    first.  A view's time is its mean over the ``rounds``, an object's the mean over its
+    views.  Returns (one summary row per run, per-object rows: method, run, shape, seconds).
+    """
     from l2g.report import METHOD_NAMES, machine_description
     from l2g.train import load_model
 
+    if rounds < 1:
+        raise ValueError(f"rounds must be at least 1, got {rounds}")
     torch.set_num_threads(params.train.threads)
     data = GPNetData(data_root)
+    e = params.evaluate
+    inputs = view_inputs(data, data.test_shapes, e.views, e.n_points, params.seed)
+    models = {run: load_model(f"models/{run}.pt")[0].eval() for run in runs}
+    seconds = {run: np.zeros(len(inputs)) for run in runs}
+    counts = {run: [] for run in runs}
+    with torch.no_grad():
+        for model in models.values():       # one warm-up call: lazy initialisation is not timed
+            model.predict(inputs[0][2])
+        for k in range(rounds):
+            order = runs if k % 2 == 0 else runs[::-1]
+            bar = tqdm(inputs, desc=f"timing, round {k + 1}/{rounds}", disable=not progress)
+            for i, (_, _, points) in enumerate(bar):
+                for run in order:
+                    t0 = time.perf_counter()
+                    grasps = models[run].predict(points)
+                    seconds[run][i] += (time.perf_counter() - t0) / rounds
+                    if k == 0:
+                        counts[run].append((len(metrics.filter_predictions(grasps)["centers"]),
+                                            grasps.get("n_proposals", np.nan)))
     rows, per_object = [], []
     for run in runs:
-        model, _ = load_model(f"models/{run}.pt")
-        # One warm-up call so that lazy initialisation is not timed.
-        model.predict(sample_points(data.cloud(data.test_shapes[0], 0), params.evaluate.n_points, 0))
-        records = predict_views(model, data, data.test_shapes, params.evaluate.views,
-                                params.evaluate.n_points, params.seed, progress)
         method = METHOD_NAMES[params.train.configurations[run]["method"]]
+        records = [{"shape": shape, "seconds": t} for (shape, _, _), t in zip(inputs, seconds[run])]
+        grasps, proposals = np.array(counts[run], float).T
         rows.append({"method": method, "run": run, **per_object_timing(records),
-                     "grasps_mean": float(np.mean([len(r["centers"]) for r in records])),
-                     "proposals_mean": float(np.mean([r.get("n_proposals", np.nan) for r in records])),
-                     "machine": machine_description()})
-        seconds = pd.DataFrame(records)[["shape", "seconds"]].groupby("shape", sort=True)["seconds"].mean()
-        per_object += [{"method": method, "run": run, "shape": k, "seconds": v} for k, v in seconds.items()]
+                     "grasps_mean": float(grasps.mean()), "proposals_mean": float(proposals.mean()),
+                     "rounds": rounds, "machine": machine_description()})
+        mean = pd.DataFrame(records).groupby("shape", sort=True)["seconds"].mean()
+        per_object += [{"method": method, "run": run, "shape": k, "seconds": v} for k, v in mean.items()]
     return pd.DataFrame(rows), pd.DataFrame(per_object)
