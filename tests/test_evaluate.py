@@ -6,7 +6,7 @@ import pytest
 import trimesh
 
 from l2g import evaluate as E
-from l2g.geometry import contacts_to_grasp, quat_multiply
+from l2g.geometry import contacts_to_grasp
 
 IDENTITY = np.array([1.0, 0, 0, 0])
 HALF_TURN_Z = np.array([0.0, 0, 0, 1])     # the gripper turned 180 deg about its approach axis
@@ -53,10 +53,9 @@ def _rows(df, shape, view, metric):
 
 
 def test_score_records_on_a_hand_built_case():
-    flipped = quat_multiply(IDENTITY, HALF_TURN_Z)
     records = [
         # view 0 of a: on gt 0 (sim ok), on the failed gt only (sim fails), the half-turned gt 1 (sim ok)
-        _record("a", 0, [[0, 0, 0], [0.3, 0, 0], [0.1, 0, 0]], [IDENTITY, IDENTITY, flipped], [0, 2, 0]),
+        _record("a", 0, [[0, 0, 0], [0.3, 0, 0], [0.1, 0, 0]], [IDENTITY, IDENTITY, HALF_TURN_Z], [0, 2, 0]),
         _record("a", 1, np.zeros((0, 3)), np.zeros((0, 4)), []),               # no grasp
         _record("b", 0, [[0.3, 0, 0]], [IDENTITY], [0]),                        # no positive ground truth
     ]
@@ -78,8 +77,7 @@ def test_score_records_on_a_hand_built_case():
 
 
 def test_variant_rows_score_empty_views_zero_and_follow_the_rotation_distance():
-    flipped = quat_multiply(IDENTITY, HALF_TURN_Z)
-    records = [_record("a", 0, [[0.1, 0, 0]], [flipped], [0]),
+    records = [_record("a", 0, [[0.1, 0, 0]], [HALF_TURN_Z], [0]),
                _record("a", 1, np.zeros((0, 3)), np.zeros((0, 4)), [])]
     for symmetric, expected in ((False, 0.0), (True, 1.0)):
         rows = pd.DataFrame(E.variant_rows(records, _Data(), "v", symmetric=symmetric))
@@ -101,7 +99,7 @@ def test_timing_interleaves_the_runs_and_averages_the_rounds(monkeypatch):
 
     class Model:
         def __init__(self, name, n):
-            self.name, self.n, self.round = name, n, 0
+            self.name, self.n = name, n
 
         def eval(self):
             return self

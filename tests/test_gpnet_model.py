@@ -34,6 +34,14 @@ def cylinder_view(n=300, n_grasps=400, seed=0):
     return pts, batch
 
 
+def open_gates(model: GPNet) -> GPNet:
+    """Let every proposal and grasp of an untrained model through both classifiers."""
+    with torch.no_grad():
+        model.prop_head[-1][-1].bias.fill_(20.0)
+        model.cls_head[-1][-1].bias.fill_(20.0)
+    return model
+
+
 # --------------------------------------------------------------------------- anchors, proposals
 def test_anchors_cropped_to_box():
     box = np.array([[-0.03, -0.02, 0.005], [0.03, 0.02, 0.05]])
@@ -286,9 +294,7 @@ def test_predict_outputs_are_valid():
     torch.manual_seed(0)
     pts, _ = cylinder_view(n=250)
     model = GPNet(**SMALL)
-    with torch.no_grad():          # let every proposal and grasp through the classifiers
-        model.prop_head[-1][-1].bias.fill_(20.0)
-        model.cls_head[-1][-1].bias.fill_(20.0)
+    open_gates(model)
     out = model.predict(pts)
     n = len(out["scores"])
     assert out["n_proposals"] > 0 and out["n_before_nms"] >= n > 0
@@ -331,9 +337,8 @@ def test_predicted_centres_decode_the_offset_as_training_scales_it():
     pts, _ = cylinder_view(n=250)
     model = GPNet(**SMALL)
     v = torch.tensor([0.3, -0.2, 0.1])
+    open_gates(model)
     with torch.no_grad():
-        model.prop_head[-1][-1].bias.fill_(20.0)
-        model.cls_head[-1][-1].bias.fill_(20.0)
         model.offset_head[-1].weight.zero_()
         model.offset_head[-1].bias.copy_(torch.atanh(v))
     raw = model.predict(pts, nms=False)
@@ -362,9 +367,7 @@ def test_checkpoint_round_trip(tmp_path):
     torch.manual_seed(0)
     pts, _ = cylinder_view(n=200)
     model = GPNet(**SMALL, nms_dist=0.03)
-    with torch.no_grad():
-        model.prop_head[-1][-1].bias.fill_(20.0)
-        model.cls_head[-1][-1].bias.fill_(20.0)
+    open_gates(model)
     path = save_checkpoint(model, tmp_path / "sub" / "gpnet.pt", extra={"epoch": 3})
     loaded, extra = load_checkpoint(path)
     assert extra == {"epoch": 3} and loaded.config == model.config

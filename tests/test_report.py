@@ -233,16 +233,14 @@ def test_gpnet_evaluation_runs_the_network_once_and_its_nms_gives_predicts_grasp
     """predict_gpnet_views: one predict(nms=False) per view, then the checkpoint's NMS;
     the result equals predict() with NMS, field for field, and the NMS time is counted."""
     import l2g.evaluate as E
-    from test_gpnet_model import SMALL, cylinder_view
+    from test_gpnet_model import SMALL, cylinder_view, open_gates
     from l2g.data.views import sample_points
     from l2g.models.gpnet import GPNet
 
     torch.manual_seed(0)
     cloud, _ = cylinder_view(n=250)
     model = GPNet(**SMALL, nms_dist=0.02, nms_angle=0.5)     # not GPNet's defaults
-    with torch.no_grad():          # let every proposal and grasp through the classifiers
-        model.prop_head[-1][-1].bias.fill_(20.0)
-        model.cls_head[-1][-1].bias.fill_(20.0)
+    open_gates(model)
     calls = []
     original = model.predict
     model.predict = lambda *a, **k: calls.append(k) or original(*a, **k)
