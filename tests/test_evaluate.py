@@ -137,3 +137,6 @@ def test_timing_interleaves_the_runs_and_averages_the_rounds(monkeypatch):
     assert sorted(per_object["shape"].unique()) == ["a", "b"] and len(per_object) == 4
     with pytest.raises(ValueError, match="rounds"):
         E.time_runs(params, [a, b], "unused", progress=False, rounds=0)
+    Data.test_shapes = []
+    with pytest.raises(ValueError, match="no test view to time"):
+        E.time_runs(params, [a, b], "unused", progress=False)

@@ -302,6 +302,9 @@ def time_runs(params, runs: list[str], data_root: str | Path, progress: bool = T
     data = GPNetData(data_root)
     e = params.evaluate
     inputs = view_inputs(data, data.test_shapes, e.views, e.n_points, params.seed)
+    if not inputs:
+        raise ValueError(f"no test view to time under {data_root} ({len(data.test_shapes)} test "
+                         "objects, none with a view): run the prepare stage first")
     models = {run: load_model(f"models/{run}.pt")[0].eval() for run in runs}
     seconds = {run: np.zeros(len(inputs)) for run in runs}
     counts = {run: [] for run in runs}
