@@ -48,13 +48,21 @@ COLUMNS = [f"{m}@{k}" for m in ("sim", "cov") for k in metrics.TOP_PERCENTS]
 VALIDATION = ("val_bce", "val_cls_recall")
 
 
-def test_scores(model, method: str, params, data: GPNetData, label: str) -> dict:
-    """Headline metrics of one model on the test split, as `evaluate.evaluate_run` scores them."""
+def test_records(model, method: str, params, data: GPNetData, label: str) -> list[dict]:
+    """One model's simulated predictions on the test views, as the evaluation stage makes them."""
     e = params.evaluate
     torch.set_num_threads(params.train.threads)
     print(f"{label}: predicting and simulating", flush=True)
-    records, _ = simulated_predictions(model, method == "gpnet", data, data.test_shapes, e.views, e.n_points,
-                                       params.seed, e.workers, desc=f"{label} predicting")
+    return simulated_predictions(model, method == "gpnet", data, data.test_shapes, e.views, e.n_points,
+                                 params.seed, e.workers, desc=f"{label} predicting")[0]
+
+
+def test_scores(model, method: str, params, data: GPNetData, label: str, records: list[dict] | None = None
+                ) -> dict:
+    """Headline metrics of one model on the test split, as `evaluate.evaluate_run` scores them
+    (of `records` when given: test_records' output for this model)."""
+    if records is None:
+        records = test_records(model, method, params, data, label)
     summary = metrics.summarize(score_records(records, data)[0])
     row = {f"sim@{k}": summary.loc["simulation_success", f"top{k}"] for k in metrics.TOP_PERCENTS}
     row |= {f"cov@{k}": summary.loc["coverage", f"top{k}"] for k in metrics.TOP_PERCENTS}
