@@ -1,8 +1,8 @@
 """Annotation density: L2G-DeCo retrained on training objects with denser grasp annotations.
 
-    python benchmarks/annotation_density.py [--extra-pairs 1600] [--run l2g_deco]
-                                            [--data data/benchmark] [--out /tmp/l2g_density]
-                                            [--workers 2]
+    python benchmarks/annotation_density.py [--extra-pairs 1600] [--run l2g_deco] [--seed N]
+                                            [--baseline PATH] [--data data/benchmark]
+                                            [--out /tmp/l2g_density] [--workers 2]
 
 GPNet's release annotates ~100k simulated grasps per object; the default scale ~5.4k
 (``prepare.pairs_per_object: 400`` antipodal pairs x 9-18 pitches).  L2G learns its
@@ -14,13 +14,16 @@ training object there, drawn and simulated as ``prepare`` does (the same sampler
 simulator, the object's own mass and convex decomposition; a generator seeded by
 (seed, object index, 1), so never a pair the ``prepare`` stage drew).  The test objects,
 their annotations and every view stay as they are.  It then trains ``--run`` on the
-copy with params.yaml's default settings and seed, and scores it beside the pipeline's
-``models/<run>.pt`` on the same test clouds in simulation, as the evaluation stage does.
+copy with params.yaml's default settings and the training seed ``--seed`` (default
+params.yaml's), and scores it beside ``--baseline`` (default the pipeline's
+``models/<run>.pt``; for another seed, the same run trained on the default annotation
+with that seed, e.g. ``benchmarks/seed_variance.py``'s ``/tmp/l2g_seeds/<run>_seed1.pt``)
+on the same test clouds in simulation, as the evaluation stage does.
 
 Simulation success does not depend on the annotations; coverage does (on the test
 objects, whose annotations are unchanged).  The validation objects are training
 objects, so their BCE and recall are measured against denser labels and are not
-comparable.  One seed: the seed spread of the default run is in the README
+comparable.  The seed spread of the default run is in the README
 (``benchmarks/seed_variance.py``).  An interrupted run resumes: annotated objects are
 listed in ``--out``/annotated.txt, and training resumes from its checkpoint.
 This diagnoses our reproduction; it is not a setting chosen on the test objects.
@@ -28,6 +31,7 @@ This diagnoses our reproduction; it is not a setting chosen on the test objects.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import multiprocessing as mp
 import shutil
@@ -43,8 +47,8 @@ from l2g.config import load_params
 from l2g.data.annotation import annotate
 from l2g.data.layout import GPNetData, write_annotations
 from l2g.objects.loader import object_mass, read_obj_parts
-from l2g.train import load_model, run_configuration
 from l2g.sim import Status
+from l2g.train import load_model, run_configuration
 from seed_variance import COLUMNS, VALIDATION, test_records, test_scores
 
 FIELDS = ("centers", "quats", "widths", "contacts", "cos", "success", "status")
@@ -70,6 +74,7 @@ def dense_copy(source: Path, out: Path, extra_pairs: int, seed: int, workers: in
     """The benchmark under out/data with every training object densified (resumable)."""
     data_dir, done_file, stats_file = out / "data", out / "annotated.txt", out / "annotated.csv"
     if not data_dir.is_dir():
+        shutil.rmtree(out / "data.partial", ignore_errors=True)   # a copy cut short
         shutil.copytree(source, out / "data.partial")
         (out / "data.partial").rename(data_dir)
     done = set(done_file.read_text().split()) if done_file.is_file() else set()
@@ -96,18 +101,25 @@ def main() -> None:
     ap.add_argument("--encoder", default="models/deco_pretrained.pt")
     ap.add_argument("--out", default="/tmp/l2g_density")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=None, help="training seed (default: params.yaml's)")
+    ap.add_argument("--baseline", default=None, help="the run trained on the default annotation with this seed "
+                    "(default: models/<run>.pt, params.yaml's seed)")
     args = ap.parse_args()
     params = load_params()
+    seed = params.seed if args.seed is None else args.seed
+    if seed != params.seed and args.baseline is None:
+        raise SystemExit(f"--seed {seed} needs --baseline: {args.run} trained on the default annotation with seed "
+                         f"{seed} (benchmarks/seed_variance.py --runs {args.run} --seeds {seed} writes one)")
     if args.run not in params.train.configurations:
         raise SystemExit(f"unknown run {args.run!r}: choose from {sorted(params.train.configurations)}")
     if args.extra_pairs < 1:
         raise SystemExit(f"--extra-pairs must be at least 1, not {args.extra_pairs}")
-    baseline = Path(f"models/{args.run}.pt")
+    baseline = Path(args.baseline or f"models/{args.run}.pt")
     if not baseline.is_file():
-        raise SystemExit(f"{baseline} is missing: run `dvc repro` (or `dvc checkout`) first")
+        raise SystemExit(f"{baseline} is missing" + ("" if args.baseline else ": run `dvc repro` (or `dvc checkout`)"))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    settings = {"extra_pairs": args.extra_pairs, "run": args.run, "data": str(Path(args.data).resolve())}
+    settings = {"extra_pairs": args.extra_pairs, "data": str(Path(args.data).resolve())}   # of the annotation
     settings_file = out / "settings.json"
     if settings_file.is_file() and json.loads(settings_file.read_text()) != settings:
         raise SystemExit(f"{out} holds a run with other settings ({settings_file.read_text().strip()}): "
@@ -117,17 +129,17 @@ def main() -> None:
     t0 = time.perf_counter()
     stats = dense_copy(Path(args.data), out, args.extra_pairs, params.seed, args.workers)
     annotate_min = (time.perf_counter() - t0) / 60
-    checkpoint = out / f"{args.run}_dense.pt"
+    checkpoint = out / f"{args.run}_dense_seed{seed}.pt"
     t0 = time.perf_counter()
     if not checkpoint.is_file():   # written when training ends; a .resume file holds the epochs before
-        run_configuration(params, args.run, out / "data", args.encoder, checkpoint)
+        run_configuration(dataclasses.replace(params, seed=seed), args.run, out / "data", args.encoder, checkpoint)
     train_min = (time.perf_counter() - t0) / 60
 
     method = params.train.configurations[args.run]["method"]
     test_data = GPNetData(args.data)
     rows, per_object, outcomes = [], {}, {}
-    for label, path, pairs in ((f"{args.run} (pipeline)", baseline, params.prepare.pairs_per_object),
-                               (f"{args.run} dense", checkpoint, params.prepare.pairs_per_object + args.extra_pairs)):
+    for label, path, pairs in ((f"{args.run} seed {seed}", baseline, params.prepare.pairs_per_object),
+                               (f"{args.run} seed {seed} dense", checkpoint, params.prepare.pairs_per_object + args.extra_pairs)):
         model, extra = load_model(path)
         history = pd.DataFrame(extra["history"])
         records = test_records(model, method, params, test_data, label)
@@ -140,7 +152,7 @@ def main() -> None:
         outcomes[label] = pd.DataFrame({"status": np.concatenate([r["status"] for r in kept]),
                                         "width": np.concatenate([r["widths"] for r in kept])}, shapes)
     table = pd.DataFrame(rows)
-    table.to_csv(out / "results.csv", index=False, float_format="%.5g")
+    table.to_csv(out / f"results_seed{seed}.csv", index=False, float_format="%.5g")
 
     train_stats = stats.sum(numeric_only=True)
     print(f"\ntraining objects: {len(stats)}, candidates {train_stats['candidates_before']:.0f} -> "
@@ -171,11 +183,15 @@ def print_per_object(success: pd.DataFrame, outcomes: dict[str, pd.DataFrame], d
     (a decomposition after the fact, not a result), and how the grasps end and how wide they
     are on the objects whose success changed by more than `changed`; returns those objects."""
     base, dense = success.columns
+    empty = success.index[success.isna().any(axis=1)]     # no grasp on any view for one of the runs
+    success = success.dropna()
     success["change"] = success[dense] - success[base]
     success = success.sort_values("change")
     print(f"\nsimulation success of all grasps per test object:\n{success.round(3).to_string()}")
     moved = success.index[success["change"].abs() > changed]
     rest = success.drop(moved)
+    if len(empty):
+        print(f"left out, no grasp on any view for one of the runs: {', '.join(empty)}")
     print(f"mean over the {len(rest)} objects whose success changed by at most {changed:.0%}: "
           f"{rest[base].mean():.1%} -> {rest[dense].mean():.1%}")
     if len(moved):
