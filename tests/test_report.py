@@ -268,17 +268,21 @@ def test_gpnet_evaluation_runs_the_network_once_and_its_nms_gives_predicts_grasp
 def test_object_outcomes_on_a_hand_built_case():
     identity = [1.0, 0.0, 0.0, 0.0]                  # closing axis = world x
     annotated = {
-        # positives at x = 10 mm (listed first) and x = 0, a negative at y = 30 mm
-        "a": {"centers": np.array([[0.010, 0, 0.05], [0.0, 0, 0.05], [0.0, 0.03, 0.05]]),
-              "quats": np.array([identity] * 3), "success": np.array([True, True, False])},
+        # a negative at y = 30 mm (listed first), positives at x = 10 mm and x = 0
+        "a": {"centers": np.array([[0.0, 0.03, 0.05], [0.010, 0, 0.05], [0.0, 0, 0.05]]),
+              "quats": np.array([identity] * 3), "widths": np.array([0.02, 0.07, 0.05]),
+              "success": np.array([False, True, True])},
         "b": {"centers": np.array([[0.0, 0, 0.05], [0.0, 0.03, 0.05]]),
-              "quats": np.array([identity] * 2), "success": np.array([True, False])},
+              "quats": np.array([identity] * 2), "widths": np.array([0.05, 0.05]),
+              "success": np.array([True, False])},
     }
     pred = {
         "shapes": np.array(["a", "a", "a", "b"]),
         # on the x = 0 positive; 2 mm beside it along the closing axis; 15 cm away; 15 cm away
         "centers": np.array([[0.0, 0, 0.05], [0.002, 0, 0.05], [0.0, 0.15, 0.05], [0.0, 0.15, 0.05]]),
         "quaternions": np.array([identity] * 4),
+        # 4 mm and 10 mm narrower than the x = 0 positive (50 mm), the nearest to both
+        "widths": np.array([0.046, 0.04, 0.05, 0.05]),
         "status": np.array([0, 2, 5, 1], np.int8),
     }
     df = R.object_outcomes(pred, annotated.__getitem__).set_index("shape")
@@ -292,6 +296,7 @@ def test_object_outcomes_on_a_hand_built_case():
     # median of 0 and 2 mm: each grasp is measured to its *nearest* matched positive
     assert a["axis_offset_mm"] == pytest.approx(1.0)
     assert np.isnan(b["axis_offset_mm"])              # nothing within the rule's thresholds
+    assert a["width_gap_mm"] == pytest.approx(7.0) and np.isnan(b["width_gap_mm"])   # median of 4 and 10 mm
     assert (a["failure_share"], b["failure_share"]) == pytest.approx((2 / 3, 1 / 3))
 
     md = R.outcomes_markdown(df.reset_index().assign(run="L2G-DeCo"), worst=1)

@@ -524,13 +524,14 @@ def object_outcomes(pred, grasps_of) -> pd.DataFrame:
     """Per object, pooled over its views' kept grasps: how the predictions end in simulation.
 
     ``pred``: the arrays of a ``data/eval/<run>_<split>.npz`` (``shapes``, ``centers``,
-    ``quaternions``, ``status``); ``grasps_of(shape)``: the object's annotated grasps
-    (``GPNetData.grasps``).  Columns: shape, grasps, annotated_success (the share of the
-    object's annotated grasps that succeed: how forgiving it is), rule_based_success
+    ``quaternions``, ``widths``, ``status``); ``grasps_of(shape)``: the object's annotated
+    grasps (``GPNetData.grasps``).  Columns: shape, grasps, annotated_success (the share of
+    the object's annotated grasps that succeed: how forgiving it is), rule_based_success
     (headline rule), one share per simulator outcome (:data:`OUTCOMES`), axis_offset_mm
     (median distance, along each grasp's closing axis, from its centre to the nearest
-    positive annotated grasp within the rule's thresholds; NaN when none is), and
-    failure_share (the object's share of the run's failed grasps).
+    positive annotated grasp within the rule's thresholds; NaN when none is), width_gap_mm
+    (median |width - that positive's width|, the same grasps), and failure_share (the
+    object's share of the run's failed grasps).
     """
     from l2g.evaluate import HEADLINE_SYMMETRIC   # (l2g.evaluate imports torch)
 
@@ -542,25 +543,27 @@ def object_outcomes(pred, grasps_of) -> pd.DataFrame:
     for shape in sorted(set(np.asarray(pred["shapes"]).tolist())):
         sel = np.asarray(pred["shapes"]) == shape
         centers, quats, st = np.asarray(pred["centers"])[sel], np.asarray(pred["quaternions"])[sel], status[sel]
+        widths = np.asarray(pred["widths"])[sel]
         g = grasps_of(shape)
         pos = np.asarray(g["success"], bool)
         gt_c, gt_q = g["centers"][pos], g["quats"][pos]
         matches = match_matrix(centers, quats, gt_c, gt_q, symmetric=HEADLINE_SYMMETRIC)
         matched = matches.any(axis=1)
-        offset = np.nan
+        offset = width_gap = np.nan
         if matched.any():
             dist = np.linalg.norm(centers[:, None] - gt_c[None], axis=-1)
             nearest = np.where(matches, dist, np.inf).argmin(axis=1)[matched]
             closing = quat_to_matrix(quats[matched])[:, :, 0]
             along = np.abs(((centers[matched] - gt_c[nearest]) * closing).sum(axis=-1))
             offset = 1000.0 * float(np.median(along))
+            width_gap = 1000.0 * float(np.median(np.abs(widths[matched] - g["widths"][pos][nearest])))
         annotated = float(pos.mean()) if len(pos) else np.nan
         rows.append({"shape": shape, "grasps": int(sel.sum()), "annotated_success": annotated,
                      "rule_based_success": float(matched.mean()),
                      **{name: float(np.mean(st == code)) for code, name in OUTCOMES.items()},
-                     "axis_offset_mm": offset, "failed": int(np.sum(st != 0))})
+                     "axis_offset_mm": offset, "width_gap_mm": width_gap, "failed": int(np.sum(st != 0))})
     columns = ["shape", "grasps", "annotated_success", "rule_based_success", *OUTCOMES.values(),
-               "axis_offset_mm", "failed"]
+               "axis_offset_mm", "width_gap_mm", "failed"]
     df = pd.DataFrame(rows, columns=columns)
     total = df["failed"].sum()
     df["failure_share"] = df["failed"] / total if total else 0.0
@@ -590,6 +593,7 @@ def outcomes_by_object(params, data_root, runs=TABLE_5_1_RUNS, out_dir: str | Pa
 def outcomes_markdown(outcomes: pd.DataFrame, worst: int = 5) -> str:
     """Per run, the ``worst`` objects by simulation success and the share of the run's
     failed grasps they hold."""
+    mm = lambda x: "-" if np.isnan(x) else f"{x:.1f}"  # noqa: E731
     parts = []
     for run, df in outcomes.groupby("run", sort=False):
         top = df.head(worst)
@@ -600,10 +604,10 @@ def outcomes_markdown(outcomes: pd.DataFrame, worst: int = 5) -> str:
         parts.append(markdown_table(
             ["object", "grasps", "annotated success (%)", "rule-based (%)", "simulation (%)",
              "collide object (%)", "collide table (%)", "fallen (%)", "offset along closing axis (mm)",
-             "share of failures (%)"],
+             "width gap (mm)", "share of failures (%)"],
             [[r.shape, r.grasps, pct(r.annotated_success), pct(r.rule_based_success), pct(r.success),
-              pct(r.collide_object), pct(r.collide_ground), pct(r.fallen),
-              "-" if np.isnan(r.axis_offset_mm) else f"{r.axis_offset_mm:.1f}", pct(r.failure_share)]
+              pct(r.collide_object), pct(r.collide_ground), pct(r.fallen), mm(r.axis_offset_mm),
+              mm(r.width_gap_mm), pct(r.failure_share)]
              for r in top.itertuples()]))
     return "\n".join(parts)
 
