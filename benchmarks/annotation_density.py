@@ -143,7 +143,7 @@ def main() -> None:
         model, extra = load_model(path)
         history = pd.DataFrame(extra["history"])
         records = test_records(model, method, params, test_data, label)
-        rows.append({"run": label, "pairs": pairs, **test_scores(model, method, params, test_data, label, records),
+        rows.append({"run": label, "pairs": pairs, **test_scores(records, test_data),
                      **{c: history[c].dropna().iloc[-1] for c in VALIDATION if c in history}})
         kept = [r for r in records if len(r["status"])]
         per_object[label] = pd.Series([np.mean(r["status"] == 0) for r in kept],
@@ -168,7 +168,7 @@ def main() -> None:
               + f" {r['grasps']:7.1f}" + "".join(f" {r[c]:8.3f}" for c in VALIDATION if c in r))
     moved = print_per_object(pd.DataFrame(per_object), outcomes, test_data)
     moved_categories = sorted({n.rsplit("_", 1)[0] for n in moved})
-    for label, data in (("default", GPNetData(args.data)), ("dense", GPNetData(out / "data"))):
+    for label, data in (("default", test_data), ("dense", GPNetData(out / "data"))):
         for category in moved_categories:
             annotations = [data.grasps(n) for n in data.train_shapes if n.rsplit("_", 1)[0] == category]
             widths = np.concatenate([g["widths"][g["success"]] for g in annotations])

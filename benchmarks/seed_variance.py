@@ -57,12 +57,8 @@ def test_records(model, method: str, params, data: GPNetData, label: str) -> lis
                                  params.seed, e.workers, desc=f"{label} predicting")[0]
 
 
-def test_scores(model, method: str, params, data: GPNetData, label: str, records: list[dict] | None = None
-                ) -> dict:
-    """Headline metrics of one model on the test split, as `evaluate.evaluate_run` scores them
-    (of `records` when given: test_records' output for this model)."""
-    if records is None:
-        records = test_records(model, method, params, data, label)
+def test_scores(records: list[dict], data: GPNetData) -> dict:
+    """Headline metrics of test_records' output, as `evaluate.evaluate_run` scores them."""
     summary = metrics.summarize(score_records(records, data)[0])
     row = {f"sim@{k}": summary.loc["simulation_success", f"top{k}"] for k in metrics.TOP_PERCENTS}
     row |= {f"cov@{k}": summary.loc["coverage", f"top{k}"] for k in metrics.TOP_PERCENTS}
@@ -115,7 +111,7 @@ def main() -> None:
                     raise SystemExit(f"{checkpoint} is missing: run `dvc repro` (or `dvc checkout`) first")
                 minutes = (time.perf_counter() - t0) / 60
                 model, extra = load_model(checkpoint)
-                row = test_scores(model, method, base, data, f"{label} seed {seed}")
+                row = test_scores(test_records(model, method, base, data, f"{label} seed {seed}"), data)
                 history = pd.DataFrame(extra["history"])
                 final = {c: history[c].dropna().iloc[-1] for c in VALIDATION if c in history}  # L2G's classifier
                 rows.append({"run": label, "seed": seed, "epochs": len(history), "train_min": minutes, **row,
