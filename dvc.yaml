@@ -1,8 +1,10 @@
 # The study.  Each stage runs one notebook (papermill) over the src/l2g library; the
-# executed notebooks are rendered to reports/notebooks/*.html.
+# executed notebooks are rendered to reports/<benchmark>/notebooks/*.html.  Every path is
+# under the benchmark's name (params.yaml `benchmark:`; the layout: src/l2g/study.py),
+# every trained or evaluated file under <run>_seed<k> (one per seed of `seeds:`).
 stages:
   prepare:
-    cmd: python -m l2g.pipeline notebooks/01_data_preparation.ipynb 01_data_preparation
+    cmd: python -m l2g.pipeline notebooks/01_data_preparation.ipynb 01_data_preparation --out reports/${benchmark}/notebooks
     deps:
       - notebooks/01_data_preparation.ipynb
       - src/l2g/geometry.py
@@ -15,143 +17,206 @@ stages:
     params:
       - scale
       - seed
+      - benchmark
+      - benchmarks.${benchmark}
       - prepare
       - scales.smoke.prepare
       - scales.paper.prepare
     outs:
-      - data/benchmark
-      - data/pretrain_shapes.npz
-      - reports/data:
+      - data/${benchmark}/benchmark
+      - data/${benchmark}/pretrain_shapes.npz
+      - reports/${benchmark}/data:
           cache: false
-      - reports/notebooks/01_data_preparation.html:
+      - reports/${benchmark}/notebooks/01_data_preparation.html:
           cache: false
 
   pretrain_deco:
-    cmd: python -m l2g.pipeline notebooks/02_deco_pretraining.ipynb 02_deco_pretraining
+    cmd: python -m l2g.pipeline notebooks/02_deco_pretraining.ipynb 02_deco_pretraining --out reports/${benchmark}/notebooks
     deps:
       - notebooks/02_deco_pretraining.ipynb
       - src/l2g/models/ops.py
       - src/l2g/models/encoders.py
       - src/l2g/models/deco_pretrain.py
       - src/l2g/models/checkpoint.py
-      - data/benchmark
-      - data/pretrain_shapes.npz
+      - data/${benchmark}/benchmark
+      - data/${benchmark}/pretrain_shapes.npz
     params:
       - scale
       - seed
+      - benchmark
       - pretrain
       - scales.smoke.pretrain
       - scales.paper.pretrain
     outs:
-      - models/deco_pretrained.pt
-      - reports/notebooks/02_deco_pretraining.html:
+      - models/${benchmark}/deco_pretrained.pt
+      - reports/${benchmark}/notebooks/02_deco_pretraining.html:
           cache: false
     metrics:
-      - reports/pretrain_metrics.json:
+      - reports/${benchmark}/pretrain_metrics.json:
           cache: false
 
   train_l2g:
-    foreach: ${train.l2g_runs}
-    do:
-      cmd: python -m l2g.pipeline notebooks/03_l2g_training.ipynb 03_l2g_training_${item} -p run ${item}
-      deps:
-        - notebooks/03_l2g_training.ipynb
-        - src/l2g/models
-        - src/l2g/train.py
-        - src/l2g/data/dataset.py
-        - src/l2g/data/views.py
-        - data/benchmark
-        - models/deco_pretrained.pt
-      params:
-        - scale
-        - seed
-        - train.configurations.${item}
-        - train.n_points
-        - train.epochs
-        - train.views_per_epoch
-        - train.lr
-        - train.weight_decay
-        - train.lr_halve_every
-        - train.val_objects
-        - train.val_views
-        - train.threads
-        - train.device
-        - train.temperature_lr
-        - train.cls_grasps
-        - train.cls_positive_ratio
-        - pretrain.deco_dynamic_graph
-        - l2g
-        - scales.smoke.train
-        - scales.smoke.l2g
-        - scales.paper.train
-        - scales.paper.l2g
-      outs:
-        - models/${item}.pt
-        - reports/train/l2g/${item}.csv:
-            cache: false
-        - reports/notebooks/03_l2g_training_${item}.html:
-            cache: false
+    matrix:
+      run: ${train.l2g_runs}
+      seed: ${seeds}
+    cmd: >-
+      python -m l2g.pipeline notebooks/03_l2g_training.ipynb 03_l2g_training_${item.run}_seed${item.seed}
+      --out reports/${benchmark}/notebooks -p run ${item.run} -p seed ${item.seed}
+    deps:
+      - notebooks/03_l2g_training.ipynb
+      - src/l2g/models
+      - src/l2g/train.py
+      - src/l2g/data/dataset.py
+      - src/l2g/data/views.py
+      - data/${benchmark}/benchmark
+      - models/${benchmark}/deco_pretrained.pt
+    params:
+      - scale
+      - benchmark
+      - train.configurations.${item.run}
+      - train.n_points
+      - train.epochs
+      - train.views_per_epoch
+      - train.lr
+      - train.weight_decay
+      - train.lr_halve_every
+      - train.val_objects
+      - train.val_views
+      - train.threads
+      - train.device
+      - train.temperature_lr
+      - train.cls_grasps
+      - train.cls_positive_ratio
+      - pretrain.deco_dynamic_graph
+      - l2g
+      - scales.smoke.train
+      - scales.smoke.l2g
+      - scales.paper.train
+      - scales.paper.l2g
+    outs:
+      - models/${benchmark}/${item.run}_seed${item.seed}.pt
+      - reports/${benchmark}/train/l2g/${item.run}_seed${item.seed}.csv:
+          cache: false
+      - reports/${benchmark}/notebooks/03_l2g_training_${item.run}_seed${item.seed}.html:
+          cache: false
 
   train_gpnet:
-    foreach: ${train.gpnet_runs}
-    do:
-      cmd: python -m l2g.pipeline notebooks/04_gpnet_training.ipynb 04_gpnet_training_${item} -p run ${item}
-      deps:
-        - notebooks/04_gpnet_training.ipynb
-        - src/l2g/models
-        - src/l2g/train.py
-        - src/l2g/data/dataset.py
-        - src/l2g/data/views.py
-        - data/benchmark
-        - models/deco_pretrained.pt
-      params:
-        - scale
-        - seed
-        - train.configurations.${item}
-        - train.n_points
-        - train.epochs
-        - train.views_per_epoch
-        - train.lr
-        - train.weight_decay
-        - train.lr_halve_every
-        - train.val_objects
-        - train.val_views
-        - train.threads
-        - train.device
-        - train.temperature_lr
-        - train.cls_grasps
-        - train.cls_positive_ratio
-        - pretrain.deco_dynamic_graph
-        - gpnet
-        - scales.smoke.train
-        - scales.smoke.gpnet
-        - scales.paper.train
-        - scales.paper.gpnet
-      outs:
-        - models/${item}.pt
-        - reports/train/gpnet/${item}.csv:
-            cache: false
-        - reports/notebooks/04_gpnet_training_${item}.html:
-            cache: false
+    matrix:
+      run: ${train.gpnet_runs}
+      seed: ${seeds}
+    cmd: >-
+      python -m l2g.pipeline notebooks/04_gpnet_training.ipynb 04_gpnet_training_${item.run}_seed${item.seed}
+      --out reports/${benchmark}/notebooks -p run ${item.run} -p seed ${item.seed}
+    deps:
+      - notebooks/04_gpnet_training.ipynb
+      - src/l2g/models
+      - src/l2g/train.py
+      - src/l2g/data/dataset.py
+      - src/l2g/data/views.py
+      - data/${benchmark}/benchmark
+      - models/${benchmark}/deco_pretrained.pt
+    params:
+      - scale
+      - benchmark
+      - train.configurations.${item.run}
+      - train.n_points
+      - train.epochs
+      - train.views_per_epoch
+      - train.lr
+      - train.weight_decay
+      - train.lr_halve_every
+      - train.val_objects
+      - train.val_views
+      - train.threads
+      - train.device
+      - train.temperature_lr
+      - train.cls_grasps
+      - train.cls_positive_ratio
+      - pretrain.deco_dynamic_graph
+      - gpnet
+      - scales.smoke.train
+      - scales.smoke.gpnet
+      - scales.paper.train
+      - scales.paper.gpnet
+    outs:
+      - models/${benchmark}/${item.run}_seed${item.seed}.pt
+      - reports/${benchmark}/train/gpnet/${item.run}_seed${item.seed}.csv:
+          cache: false
+      - reports/${benchmark}/notebooks/04_gpnet_training_${item.run}_seed${item.seed}.html:
+          cache: false
 
   evaluate_l2g:
-    foreach: ${train.l2g_runs}
+    matrix:
+      run: ${train.l2g_runs}
+      seed: ${seeds}
+    cmd: >-
+      python -m l2g.pipeline notebooks/05_evaluation.ipynb 05_evaluation_${item.run}_seed${item.seed}
+      --out reports/${benchmark}/notebooks -p run ${item.run} -p seed ${item.seed} -p split test
+    deps: &evaluate_deps
+      - notebooks/05_evaluation.ipynb
+      - src/l2g/evaluate.py
+      - src/l2g/metrics.py
+      - src/l2g/models          # predict, NMS, checkpoints
+      - src/l2g/train.py        # load_model
+      - src/l2g/objects         # the simulated convex parts
+      - src/l2g/data/views.py   # the sampled test clouds
+      - src/l2g/sim
+      - data/${benchmark}/benchmark
+      - models/${benchmark}/${item.run}_seed${item.seed}.pt
+    params: &evaluate_params
+      - scale
+      - benchmark
+      - train.configurations
+      - train.threads
+      - evaluate.views
+      - evaluate.n_points
+      - evaluate.workers
+      - scales.smoke.evaluate
+      - scales.paper.evaluate
+    outs: &evaluate_outs
+      - data/${benchmark}/eval/${item.run}_seed${item.seed}_test.npz
+      - reports/${benchmark}/eval/${item.run}_seed${item.seed}_test.csv:
+          cache: false
+      - reports/${benchmark}/eval/${item.run}_seed${item.seed}_test_precision.csv:
+          cache: false
+      - reports/${benchmark}/eval/${item.run}_seed${item.seed}_test_protocols.csv:
+          cache: false
+      - reports/${benchmark}/notebooks/05_evaluation_${item.run}_seed${item.seed}.html:
+          cache: false
+
+  evaluate_gpnet:
+    matrix:
+      run: ${train.gpnet_runs}
+      seed: ${seeds}
+    cmd: >-
+      python -m l2g.pipeline notebooks/05_evaluation.ipynb 05_evaluation_${item.run}_seed${item.seed}
+      --out reports/${benchmark}/notebooks -p run ${item.run} -p seed ${item.seed} -p split test
+    deps: *evaluate_deps
+    params: *evaluate_params
+    outs: *evaluate_outs
+
+  domain_shift:
+    # Table 5.2 compares the thesis' two headline models: GPNet (PointNet++) and L2G (DeCo), per seed.
+    foreach: ${seeds}
     do:
-      cmd: python -m l2g.pipeline notebooks/05_evaluation.ipynb 05_evaluation_${item} -p run ${item} -p split test
-      deps: &evaluate_deps
-        - notebooks/05_evaluation.ipynb
+      cmd: >-
+        python -m l2g.pipeline notebooks/06_domain_shift.ipynb 06_domain_shift_seed${item}
+        --out reports/${benchmark}/notebooks -p seed ${item}
+      deps:
+        - notebooks/06_domain_shift.ipynb
         - src/l2g/evaluate.py
         - src/l2g/metrics.py
-        - src/l2g/models          # predict, NMS, checkpoints
-        - src/l2g/train.py        # load_model
-        - src/l2g/objects         # the simulated convex parts
-        - src/l2g/data/views.py   # the sampled test clouds
+        - src/l2g/models
+        - src/l2g/train.py
+        - src/l2g/objects
+        - src/l2g/data/views.py
         - src/l2g/sim
-        - data/benchmark
-        - models/${item}.pt
-      params: &evaluate_params
+        - data/${benchmark}/benchmark
+        - models/${benchmark}/gpnet_pointnet2_seed${item}.pt
+        - models/${benchmark}/l2g_deco_seed${item}.pt
+      params:
         - scale
-        - seed
+        - benchmark
         - train.configurations
         - train.threads
         - evaluate.views
@@ -159,62 +224,21 @@ stages:
         - evaluate.workers
         - scales.smoke.evaluate
         - scales.paper.evaluate
-      outs: &evaluate_outs
-        - data/eval/${item}_test.npz
-        - reports/eval/${item}_test.csv:
+      outs:
+        - data/${benchmark}/eval/gpnet_pointnet2_seed${item}_shift.npz
+        - data/${benchmark}/eval/l2g_deco_seed${item}_shift.npz
+        - reports/${benchmark}/eval/gpnet_pointnet2_seed${item}_shift.csv:
             cache: false
-        - reports/eval/${item}_test_precision.csv:
+        - reports/${benchmark}/eval/l2g_deco_seed${item}_shift.csv:
             cache: false
-        - reports/eval/${item}_test_protocols.csv:
+        - reports/${benchmark}/notebooks/06_domain_shift_seed${item}.html:
             cache: false
-        - reports/notebooks/05_evaluation_${item}.html:
-            cache: false
-
-  evaluate_gpnet:
-    foreach: ${train.gpnet_runs}
-    do:
-      cmd: python -m l2g.pipeline notebooks/05_evaluation.ipynb 05_evaluation_${item} -p run ${item} -p split test
-      deps: *evaluate_deps
-      params: *evaluate_params
-      outs: *evaluate_outs
-
-  domain_shift:
-    # Table 5.2 compares the thesis' two headline models: GPNet (PointNet++) and L2G (DeCo).
-    cmd: python -m l2g.pipeline notebooks/06_domain_shift.ipynb 06_domain_shift
-    deps:
-      - notebooks/06_domain_shift.ipynb
-      - src/l2g/evaluate.py
-      - src/l2g/metrics.py
-      - src/l2g/models
-      - src/l2g/train.py
-      - src/l2g/objects
-      - src/l2g/data/views.py
-      - src/l2g/sim
-      - data/benchmark
-      - models/gpnet_pointnet2.pt
-      - models/l2g_deco.pt
-    params:
-      - scale
-      - seed
-      - train.configurations
-      - train.threads
-      - evaluate.views
-      - evaluate.n_points
-      - evaluate.workers
-      - scales.smoke.evaluate
-      - scales.paper.evaluate
-    outs:
-      - data/eval/gpnet_pointnet2_shift.npz
-      - data/eval/l2g_deco_shift.npz
-      - reports/eval/gpnet_pointnet2_shift.csv:
-          cache: false
-      - reports/eval/l2g_deco_shift.csv:
-          cache: false
-      - reports/notebooks/06_domain_shift.html:
-          cache: false
 
   timing:
-    cmd: python -m l2g.pipeline notebooks/07_timing.ipynb 07_timing
+    # inference time of the first seed's models (speed does not depend on the seed)
+    cmd: >-
+      python -m l2g.pipeline notebooks/07_timing.ipynb 07_timing --out reports/${benchmark}/notebooks
+      -p seed ${seeds[0]}
     deps:
       - notebooks/07_timing.ipynb
       - src/l2g/evaluate.py
@@ -222,12 +246,12 @@ stages:
       - src/l2g/models
       - src/l2g/train.py
       - src/l2g/data/views.py
-      - data/benchmark
-      - models/gpnet_pointnet2.pt
-      - models/l2g_deco.pt
+      - data/${benchmark}/benchmark
+      - models/${benchmark}/gpnet_pointnet2_seed${seeds[0]}.pt
+      - models/${benchmark}/l2g_deco_seed${seeds[0]}.pt
     params:
       - scale
-      - seed
+      - benchmark
       - train.configurations
       - train.threads
       - evaluate.views
@@ -236,11 +260,11 @@ stages:
       - scales.smoke.evaluate
       - scales.paper.evaluate
     outs:
-      - reports/eval/timing.csv:
+      - reports/${benchmark}/eval/timing.csv:
           cache: false
-      - reports/eval/timing_per_object.csv:
+      - reports/${benchmark}/eval/timing_per_object.csv:
           cache: false
-      - reports/notebooks/07_timing.html:
+      - reports/${benchmark}/notebooks/07_timing.html:
           cache: false
 
   release:
@@ -249,19 +273,20 @@ stages:
     # bit for bit, the training history left out, byte-deterministic (src/l2g/release.py);
     # tests/test_release.py checks the files against these stages' dvc.lock entries.
     # Only L2G-DeCo (21.5 MB): GPNet-PointNet++'s 32 MB stays a DVC output (models/).
+    # The first seed's model, per benchmark: release/<benchmark>/<run>.pt.
     foreach: [l2g_deco]
     do:
-      cmd: python -m l2g.release models/${item}.pt --out release
+      cmd: python -m l2g.release models/${benchmark}/${item}_seed${seeds[0]}.pt --out release/${benchmark} --name ${item}
       deps:
         - src/l2g/release.py
         - src/l2g/models/checkpoint.py
-        - models/${item}.pt
+        - models/${benchmark}/${item}_seed${seeds[0]}.pt
       outs:
-        - release/${item}.pt:
+        - release/${benchmark}/${item}.pt:
             cache: false
 
   report:
-    cmd: python -m l2g.pipeline notebooks/08_report.ipynb 08_report
+    cmd: python -m l2g.pipeline notebooks/08_report.ipynb 08_report --out reports/${benchmark}/notebooks
     deps:
       - notebooks/08_report.ipynb
       - src/l2g/report.py
@@ -271,68 +296,72 @@ stages:
       - src/l2g/viz.py
       - src/l2g/config.py       # the runs' display names
       - src/l2g/train.py        # plot_history: the training curves
-      - reports/eval
-      - reports/train
-      - data/eval
-      - data/benchmark
+      - reports/${benchmark}/eval
+      - reports/${benchmark}/train
+      - data/${benchmark}/eval
+      - data/${benchmark}/benchmark
     params:
       - scale
       - seed            # the claims' bootstrap
+      - seeds
+      - benchmark
       - train.l2g_runs
       - train.gpnet_runs
       - train.configurations
       - evaluate.figure_objects
     outs:
-      - reports/table_5_1.csv:
+      - reports/${benchmark}/table_5_1.csv:
           cache: false
-      - reports/table_5_2.csv:
+      - reports/${benchmark}/table_5_2.csv:
           cache: false
-      - reports/table_5_3.csv:
+      - reports/${benchmark}/table_5_3.csv:
           cache: false
-      - reports/table_5_4.csv:
+      - reports/${benchmark}/table_5_4.csv:
           cache: false
-      - reports/count_fair.csv:
+      - reports/${benchmark}/count_fair.csv:
           cache: false
-      - reports/protocols.csv:
+      - reports/${benchmark}/protocols.csv:
           cache: false
-      - reports/empty_views.csv:
+      - reports/${benchmark}/empty_views.csv:
           cache: false
-      - reports/claims.csv:
+      - reports/${benchmark}/claims.csv:
           cache: false
-      - reports/tables.md:
+      - reports/${benchmark}/tables.md:
           cache: false
-      - reports/outcomes_by_object.csv:
+      - reports/${benchmark}/outcomes_by_object.csv:
           cache: false
-      - reports/figures:
+      - reports/${benchmark}/figures:
           cache: false
-      - reports/plots:
+      - reports/${benchmark}/plots:
           cache: false
-      - reports/notebooks/08_report.html:
+      - reports/${benchmark}/notebooks/08_report.html:
           cache: false
     metrics:
-      - reports/metrics.json:
+      - reports/${benchmark}/metrics.json:
           cache: false
 
 # `dvc plots show` (or `dvc plots diff` across experiments) writes dvc_plots/index.html:
-# a chart per training run (each method's own loss on its own axis, never two methods' on
-# one) and one precision-coverage chart of every run. No run is named here: a folder
-# target draws every CSV in it, and precision-coverage colours its lines by the CSV's
-# `run` column, so an added run appears in each. Templates: .dvc/plots/*.json; the page
-# (.dvc/config plots.html_template) carries Vega inline, so it draws offline.
+# a chart per training run and seed (each method's own loss on its own axis, never two
+# methods' on one) and one precision-coverage chart of every run. No run is named here: a
+# folder target draws every CSV in it, and precision-coverage colours its lines by the
+# CSV's `run` column, so an added run appears in each. DVC does not interpolate this
+# section: its paths name the default benchmark (another's: the same paths under
+# reports/<benchmark>/). Templates: .dvc/plots/*.json; the page (.dvc/config
+# plots.html_template) carries Vega inline, so it draws offline.
 plots:
-  - reports/train/l2g:
+  - reports/procedural/train/l2g:
       template: training
       x: epoch
       y: [train_total, val_total, train_cls_accuracy, val_cls_accuracy]
       x_label: epoch
       y_label: L2G total loss
-  - reports/train/gpnet:
+  - reports/procedural/train/gpnet:
       template: training
       x: epoch
       y: [train_total, val_total, train_grasp_accuracy, val_grasp_accuracy]
       x_label: epoch
       y_label: GPNet total loss
-  - reports/plots/precision_coverage.csv:
+  - reports/procedural/plots/precision_coverage.csv:
       template: precision_coverage
       title: Precision vs coverage over score thresholds (test objects; original evaluator, interpolated)
       x: coverage_pct

@@ -5,7 +5,22 @@
 # Switch scale in one line:   dvc exp run -S scale=smoke     (or edit `scale:` below)
 # Every key is checked by src/l2g/config.py: a typo fails at once, naming the key.
 scale: default
+# seed: the data, the pretraining and the claims' bootstrap.  seeds: each run is trained
+# and evaluated once per seed (e.g. [0, 1, 2]; its files are <run>_seed<k>).
 seed: 0
+seeds: [0]
+
+# The objects: one entry of `benchmarks` (its prepare keys replace those below); its data,
+# models and reports go to data/<name>/, models/<name>/, reports/<name>/, so benchmarks
+# live side by side.  procedural: generated, no download.  gpnet: the thesis' benchmark,
+# GPNet's 226 objects (GPNet-simulator's gpnet_data/: urdf/, processed/, train_set.csv,
+# test_set.csv) and 15 YCB objects (pybullet-object-models' ycb_objects/) for the shift
+# set; see the README for where to get them.  Your own: add an entry, or
+#   dvc exp run -S benchmark=gpnet -S benchmarks.gpnet.objects=/path/to/gpnet_data
+benchmark: procedural
+benchmarks:
+  procedural: {objects: procedural, shift_objects: procedural}
+  gpnet: {objects: data/external/gpnet_data, shift_objects: data/external/ycb_objects, n_train: 196}
 
 prepare:
   n_train: 195
@@ -18,10 +33,6 @@ prepare:
   density: null
   workers: 2
   n_pretrain_shapes: 200
-  # object sources: procedural, or GPNet-simulator's gpnet_data/ (urdf/, processed/,
-  # train_set.csv, test_set.csv) for train/test and a folder of meshes (YCB) for the shift set
-  objects: procedural
-  shift_objects: procedural
 
 pretrain:
   # ~0.06 s per 512-point shape per step here (0.16 s at 1024): 6 epochs of ~800 shapes

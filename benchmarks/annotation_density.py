@@ -1,7 +1,7 @@
 """Annotation density: L2G-DeCo retrained on training objects with denser grasp annotations.
 
     python benchmarks/annotation_density.py [--extra-pairs 1600] [--run l2g_deco] [--seed N]
-                                            [--baseline PATH] [--data data/benchmark]
+                                            [--baseline PATH] [--data data/procedural/benchmark]
                                             [--out /tmp/l2g_density] [--workers 2]
 
 GPNet's release annotates ~100k simulated grasps per object; the default scale ~5.4k
@@ -16,7 +16,7 @@ simulator, the object's own mass and convex decomposition; a generator seeded by
 their annotations and every view stay as they are.  It then trains ``--run`` on the
 copy with params.yaml's default settings and the training seed ``--seed`` (default
 params.yaml's), and scores it beside ``--baseline`` (default the pipeline's
-``models/<run>.pt``; for another seed, the same run trained on the default annotation
+``models/procedural/<run>_seed0.pt``; for another seed, the same run trained on the default annotation
 with that seed, e.g. ``benchmarks/seed_variance.py``'s ``/tmp/l2g_seeds/<run>_seed1.pt``)
 on the same test clouds in simulation, as the evaluation stage does.
 
@@ -97,13 +97,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--extra-pairs", type=int, default=1600, help="pairs added to every training object")
     ap.add_argument("--run", default="l2g_deco")
-    ap.add_argument("--data", default="data/benchmark")
-    ap.add_argument("--encoder", default="models/deco_pretrained.pt")
+    ap.add_argument("--data", default="data/procedural/benchmark")
+    ap.add_argument("--encoder", default="models/procedural/deco_pretrained.pt")
     ap.add_argument("--out", default="/tmp/l2g_density")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=None, help="training seed (default: params.yaml's)")
     ap.add_argument("--baseline", default=None, help="the run trained on the default annotation with this seed "
-                    "(default: models/<run>.pt, params.yaml's seed)")
+                    "(default: models/procedural/<run>_seed0.pt, params.yaml's seed)")
     args = ap.parse_args()
     params = load_params()
     seed = params.seed if args.seed is None else args.seed
@@ -114,7 +114,7 @@ def main() -> None:
         raise SystemExit(f"unknown run {args.run!r}: choose from {sorted(params.train.configurations)}")
     if args.extra_pairs < 1:
         raise SystemExit(f"--extra-pairs must be at least 1, not {args.extra_pairs}")
-    baseline = Path(args.baseline or f"models/{args.run}.pt")
+    baseline = Path(args.baseline or f"models/procedural/{args.run}_seed0.pt")
     if not baseline.is_file():
         raise SystemExit(f"{baseline} is missing" + ("" if args.baseline else ": run `dvc repro` (or `dvc checkout`)"))
     out = Path(args.out)

@@ -1,7 +1,7 @@
 """Does L2G's classifier rank the grasps it is trained on better than the grasps it scores?
 
     python benchmarks/classifier_ranking.py [--run l2g_deco] [--objects test|validation|train]
-                                            [--model PATH] [--data data/benchmark]
+                                            [--model PATH] [--data data/procedural/benchmark]
 
 L2G's classifier learns from annotated grasps (exact contacts and pitch, 3 : 7 positive
 to negative); at test time it scores the model's own regressed grasps.  This prints the
@@ -11,7 +11,7 @@ area under the ROC curve (the chance that a random success outscores a random fa
 * annotated grasps: the views' visible annotated grasps at 3 : 7 (drawn as in
   training), labelled by their simulated annotation;
 * own predictions: the model's grasps on the same views (predicted and simulated as
-  the evaluation stage does; on the test objects they are ``data/eval/<run>_test.npz``'s).
+  the evaluation stage does; on the test objects they are ``data/procedural/eval/<run>_seed0_test.npz``'s).
 
 ``--objects``: the test objects (their test views 0-4, default), the validation objects
 held out of training (unseen, never test), or as many training objects (views the model
@@ -69,9 +69,9 @@ def main() -> None:
     ap.add_argument("--run", default="l2g_deco")
     ap.add_argument("--objects", default="test", choices=["test", "validation", "train"])
     ap.add_argument("--model", default=None,
-                    help="a checkpoint of that run trained elsewhere (default: models/<run>.pt), "
+                    help="a checkpoint of that run trained elsewhere (default: models/procedural/<run>_seed0.pt), "
                          "e.g. benchmarks/seed_variance.py's")
-    ap.add_argument("--data", default="data/benchmark")
+    ap.add_argument("--data", default="data/procedural/benchmark")
     args = ap.parse_args()
     params = load_params()
     if params.train.configurations.get(args.run, {}).get("method") != "l2g":
@@ -82,7 +82,7 @@ def main() -> None:
     trained_on, held_out = split_validation(data.train_shapes, params.train.val_objects, params.seed)
     shapes = {"test": data.test_shapes, "validation": held_out,
               "train": trained_on[:len(data.test_shapes)]}[args.objects]
-    model, _ = load_model(args.model or f"models/{args.run}.pt")
+    model, _ = load_model(args.model or f"models/procedural/{args.run}_seed0.pt")
     model.eval()
     rows = [("annotated grasps", *annotated_scores(model, data, shapes, e.views, e.n_points, params.seed))]
     records, _ = simulated_predictions(model, False, data, shapes, e.views, e.n_points, params.seed, e.workers)

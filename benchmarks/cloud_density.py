@@ -1,13 +1,13 @@
 """Ablation: L2G-DeCo trained and evaluated on 1024-point clouds vs denser ones.
 
     python benchmarks/cloud_density.py [--arms 1024:100,2048:100] [--epochs 12]
-                                       [--data data/benchmark] [--out /tmp/l2g_density]
+                                       [--data data/procedural/benchmark] [--out /tmp/l2g_density]
     python benchmarks/cloud_density.py --visibility [--arms 1024:100,2048:100]
 
 The original L2G feeds the whole back-projected view (up to 20k points) to the network
 with a neighbourhood of 100 points; the default scale feeds 1024 points (a departure,
 README).  Each arm ``points:neighbourhood`` trains L2G-DeCo from the pretrained DeCo
-encoder (``models/deco_pretrained.pt``) for ``--epochs`` x ``train.views_per_epoch``
+encoder (``models/procedural/deco_pretrained.pt``) for ``--epochs`` x ``train.views_per_epoch``
 steps, the learning rate halved every quarter of the run, everything else as
 params.yaml, and is evaluated on the **validation objects** (held-out training
 objects, never the test or shift objects: this is a design choice, not a result),
@@ -64,8 +64,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--arms", default="1024:100,2048:100", help="points:neighbourhood,...")
     ap.add_argument("--epochs", type=int, default=12)
-    ap.add_argument("--data", default="data/benchmark")
-    ap.add_argument("--encoder", default="models/deco_pretrained.pt")
+    ap.add_argument("--data", default="data/procedural/benchmark")
+    ap.add_argument("--encoder", default="models/procedural/deco_pretrained.pt")
     ap.add_argument("--out", default="/tmp/l2g_density")
     ap.add_argument("--run", default="l2g_deco")
     ap.add_argument("--visibility", action="store_true", help="only the visible-grasp shares; no training")

@@ -1,10 +1,10 @@
 """Per-object inference time of L2G and GPNet, side by side in one process.
 
-    python benchmarks/inference.py [--data data/benchmark] [--views 5] [--points 2048] [--threads 2]
+    python benchmarks/inference.py [--data data/procedural/benchmark] [--views 5] [--points 2048] [--threads 2]
 
 Cloud in, grasp list out (GPNet: candidate generation and NMS included), over the test
 views; min / max / mean per object, proposals per object (GPNet) and peak memory (max
-RSS growth of the process during each model's run).  Uses models/<run>.pt when it
+RSS growth of the process during each model's run).  Uses models/procedural/<run>_seed0.pt when it
 exists, else an untrained model of the same architecture (stated in the table).
 """
 from __future__ import annotations
@@ -29,7 +29,7 @@ def rss_mb() -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default="data/benchmark")
+    ap.add_argument("--data", default="data/procedural/benchmark")
     ap.add_argument("--views", type=int, default=5)
     ap.add_argument("--points", type=int, default=2048)
     ap.add_argument("--threads", type=int, default=2)

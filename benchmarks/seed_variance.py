@@ -1,7 +1,7 @@
 """Seed variance: the headline runs retrained with other training seeds, scored on the test set.
 
     python benchmarks/seed_variance.py [--seeds 0,1,2] [--runs l2g_deco,gpnet_pointnet2]
-                                       [--epochs-factors 3,6] [--data data/benchmark]
+                                       [--epochs-factors 3,6] [--data data/procedural/benchmark]
                                        [--out /tmp/l2g_seeds] [--csv PATH]
 
 Table 5.1's comparison rests on one training run per method.  This retrains each run of
@@ -10,7 +10,7 @@ validation hold-out, the initial weights, the views drawn and the targets; every
 else as params.yaml), on the same benchmark and the same pretrained DeCo encoder, and
 scores every model on the same test clouds (sampled with params.yaml's seed) in
 simulation, as the evaluation stage does.  The seed of params.yaml reuses the
-pipeline's ``models/<run>.pt`` (the same seed trains bitwise the same weights).
+pipeline's ``models/procedural/<run>_seed0.pt`` (the same seed trains bitwise the same weights).
 
 ``--epochs-factors 3,6`` also trains the L2G runs 6 x ``train.epochs`` epochs instead of
 params.yaml's ``l2g.epochs_factor`` (3; the learning-rate halvings and the validations
@@ -70,8 +70,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--runs", default="l2g_deco,gpnet_pointnet2")
-    ap.add_argument("--data", default="data/benchmark")
-    ap.add_argument("--encoder", default="models/deco_pretrained.pt")
+    ap.add_argument("--data", default="data/procedural/benchmark")
+    ap.add_argument("--encoder", default="models/procedural/deco_pretrained.pt")
     ap.add_argument("--epochs-factors", default=None,
                     help="L2G trains N x train.epochs for each N listed (default: params.yaml's l2g.epochs_factor)")
     ap.add_argument("--out", default="/tmp/l2g_seeds")
@@ -101,7 +101,7 @@ def main() -> None:
                     continue  # GPNet's length does not depend on l2g.epochs_factor: scored once
                 label = f"{run}_x{factor}" if stretched else run
                 pipeline_model = seed == base.seed and not stretched   # models/ holds it already
-                checkpoint = Path(f"models/{run}.pt") if pipeline_model else out / f"{label}_seed{seed}.pt"
+                checkpoint = Path(f"models/procedural/{run}_seed{seed}.pt") if pipeline_model else out / f"{label}_seed{seed}.pt"
                 t0 = time.perf_counter()
                 if not pipeline_model and not checkpoint.is_file():
                     # the checkpoint is written when training ends; a .resume file holds the epochs before

@@ -41,7 +41,7 @@ from l2g.train import build_model, epochs_factor, resolve_device
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default="data/benchmark")
+    ap.add_argument("--data", default="data/procedural/benchmark")
     ap.add_argument("--scale", default=None)
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--warmup", type=int, default=3, help="untimed steps per run first")

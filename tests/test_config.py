@@ -82,3 +82,36 @@ def test_renamed_key_is_reported_where_it_is_with_the_right_suggestion(tmp_path)
     path = write(tmp_path, rename_override)
     with pytest.raises(ConfigError, match=r"unknown key 'scales\.smoke\.l2g\.n_sampels' \(did you mean 'n_samples'\?\)"):
         load_params(path, scale="default")
+
+
+def test_the_benchmark_entry_sets_the_objects_and_a_scale_still_overrides_its_counts(tmp_path):
+    default = load_params(ROOT / "params.yaml")
+    assert default.benchmark == "procedural" and default.prepare.objects == "procedural"
+    path = write(tmp_path, lambda r: r.update(benchmark="gpnet"))
+    gpnet, gpnet_smoke = load_params(path), load_params(path, scale="smoke")
+    assert gpnet.prepare.objects.endswith("gpnet_data") and gpnet.prepare.n_train == 196
+    assert gpnet_smoke.prepare.objects == gpnet.prepare.objects     # the benchmark's objects ...
+    assert gpnet_smoke.prepare.n_train == 8                         # ... at the smoke scale's size
+
+
+def test_unknown_benchmark_and_bad_entries_are_named(tmp_path):
+    path = write(tmp_path, lambda r: r.update(benchmark="gpent"))
+    with pytest.raises(ConfigError, match="did you mean 'gpnet'"):
+        load_params(path)
+    path = write(tmp_path, lambda r: r["benchmarks"]["gpnet"].update(n_trian=3))
+    with pytest.raises(ConfigError, match=r"benchmarks\.gpnet\.n_trian"):
+        load_params(path)
+    path = write(tmp_path, lambda r: r["benchmarks"].update(mine={"objects": "/x"}))
+    with pytest.raises(ConfigError, match=r"missing key 'benchmarks\.mine\.shift_objects'"):
+        load_params(path)
+    path = write(tmp_path, lambda r: r["benchmarks"].update({"My Objects": {"objects": "/x", "shift_objects": "/y"}}))
+    with pytest.raises(ConfigError, match="names folders"):
+        load_params(path)
+
+
+def test_seeds_and_a_stage_seed(tmp_path):
+    assert load_params(ROOT / "params.yaml", seed=3).seed == 3
+    for bad in ([], [0, 0], [0, "1"]):
+        path = write(tmp_path, lambda r: r.update(seeds=bad))
+        with pytest.raises(ConfigError, match="seeds"):
+            load_params(path)

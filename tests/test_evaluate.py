@@ -96,6 +96,7 @@ def test_timing_interleaves_the_runs_and_averages_the_rounds(monkeypatch):
 
     import l2g.train
     from l2g.config import load_params
+    from l2g.study import Study
     params = load_params(Path(__file__).resolve().parents[1] / "params.yaml", "smoke")
     clock, calls = [0.0], []
 
@@ -126,10 +127,10 @@ def test_timing_interleaves_the_runs_and_averages_the_rounds(monkeypatch):
 
     n_views = 2 * min(params.evaluate.views, 2)
     models = {"gpnet_pointnet2": Model("gpnet_pointnet2", 2), "l2g_deco": Model("l2g_deco", 3)}
-    monkeypatch.setattr(l2g.train, "load_model", lambda path: (models[Path(path).stem], {}))
+    monkeypatch.setattr(l2g.train, "load_model", lambda path: (models[Path(path).stem.rsplit("_seed", 1)[0]], {}))
     monkeypatch.setattr(E, "GPNetData", lambda root: Data())
     monkeypatch.setattr(E.time, "perf_counter", lambda: clock[0])
-    timing, per_object = E.time_runs(params, ["gpnet_pointnet2", "l2g_deco"], "unused", progress=False)
+    timing, per_object = E.time_runs(params, ["gpnet_pointnet2", "l2g_deco"], Study("unused"), progress=False)
     a, b = "gpnet_pointnet2", "l2g_deco"
     assert calls == [a, b] + [a, b] * n_views + [b, a] * n_views       # warm-ups, round 1, round 2
     t = timing.set_index("run")
@@ -138,7 +139,7 @@ def test_timing_interleaves_the_runs_and_averages_the_rounds(monkeypatch):
     assert t.loc[b, "grasps_mean"] == 3 and np.isnan(t.loc[b, "proposals_mean"]) and t.loc[b, "rounds"] == 2
     assert sorted(per_object["shape"].unique()) == ["a", "b"] and len(per_object) == 4
     with pytest.raises(ValueError, match="rounds"):
-        E.time_runs(params, [a, b], "unused", progress=False, rounds=0)
+        E.time_runs(params, [a, b], Study("unused"), progress=False, rounds=0)
     Data.test_shapes = []
     with pytest.raises(ValueError, match="no test view to time"):
-        E.time_runs(params, [a, b], "unused", progress=False)
+        E.time_runs(params, [a, b], Study("unused"), progress=False)

@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from l2g.config import load_params
+from l2g.study import Study
 from l2g.pipeline import SUMMARY_PREFIX, summary_line
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -155,15 +156,16 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path):
     r = subprocess.run([*dvc, "repro"], cwd=repo, env=env, capture_output=True, text=True, timeout=1200)
     log = r.stdout + r.stderr
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    reports = repo / "reports"
     params = load_params(params_file)
+    study = Study.of(params, repo)
+    reports = study.reports
     confs = params.train.configurations
     runs = study_runs(params)
 
     # A quiet run: each stage ends on its summary line, none of the known noise.
     assert [n for n in NOISE if n in log] == []
     assert "stage 01_data_preparation: done in" in log and "stage 08_report: done in" in log
-    assert "stage 03_l2g_training_l2g_deco: done in" in log and " | l2g_deco: " in log
+    assert "stage 03_l2g_training_l2g_deco_seed0: done in" in log and " | l2g_deco seed 0: " in log
 
     # Every L2G run outputs grasps on most views.  A smoke-scale GPNet (120 training views)
     # may score every proposal below 0.5 and keep none: seen on an AVX2 CPU, where its
@@ -171,8 +173,8 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path):
     # checks below, and at least one GPNet run must keep grasps.
     empty_runs = set()
     for run in runs.names:
-        pred = np.load(repo / "data/eval" / f"{run}_test.npz")
-        views = pd.read_csv(reports / "eval" / f"{run}_test.csv")[["shape", "view"]].drop_duplicates()
+        pred = np.load(study.predictions(run, 0, "test"))
+        views = pd.read_csv(study.evaluation_csv(run, 0, "test"))[["shape", "view"]].drop_duplicates()
         if confs[run]["method"] == "l2g":  # the score filter may empty a view, not most of them
             assert len({(s, v) for s, v in zip(pred["shapes"], pred["views"])}) >= len(views) / 2, run
         elif len(pred["shapes"]) == 0:
@@ -185,7 +187,7 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path):
     checks += [(t52, run, "shift") for run in runs.headline]
     checks += [(t54, run, "test") for run in [runs.base, *runs.variants]]
     for table, run, split in checks:
-        expected = _table_means(pd.read_csv(reports / "eval" / f"{run}_{split}.csv"))
+        expected = _table_means(pd.read_csv(study.evaluation_csv(run, 0, split)))
         got = _ours(table, run_id=run)
         assert set(got.index) == METRICS, (run, split)
         if run not in empty_runs:
@@ -215,7 +217,7 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path):
 
     # Where success is lost: every test prediction counted once, its outcome shares whole.
     outcomes = pd.read_csv(reports / "outcomes_by_object.csv")
-    pred = np.load(repo / "data" / "eval" / "l2g_deco_test.npz")
+    pred = np.load(study.predictions("l2g_deco", 0, "test"))
     l2g = outcomes[outcomes["run"] == "L2G-DeCo"]
     assert l2g["grasps"].sum() == len(pred["status"])
     assert (l2g["grasps"] * l2g["success"]).sum() == pytest.approx(np.sum(pred["status"] == 0), abs=0.01)  # %.5g

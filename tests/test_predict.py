@@ -164,14 +164,15 @@ def test_the_example_clouds_are_benchmark_views_in_its_frame():
 
 def test_default_model_is_the_trained_one_else_the_shipped_one_else_an_error_naming_the_fix(tmp_path,
                                                                                            monkeypatch):
-    trained, shipped = tmp_path / "models" / "l2g_deco.pt", tmp_path / "release" / "l2g_deco.pt"
+    trained = tmp_path / "models" / "procedural" / "l2g_deco_seed0.pt"
+    shipped = tmp_path / "release" / "procedural" / "l2g_deco.pt"
     monkeypatch.setattr(inference, "REPO", tmp_path)
     monkeypatch.setattr(inference, "TRAINED_MODEL", trained)
     monkeypatch.setattr(inference, "RELEASED_MODEL", shipped)
     with pytest.raises(inference.InputError) as err:
         inference.default_model()
     message = str(err.value)
-    assert "dvc repro train_l2g@l2g_deco" in message and "release/l2g_deco.pt" in message
+    assert "dvc repro train_l2g@l2g_deco-0" in message and "release/procedural/l2g_deco.pt" in message
     assert "dvc pull" not in message and "\n" not in message
     shipped.parent.mkdir()
     shipped.write_bytes(b"x")
@@ -193,7 +194,7 @@ def test_demo_writes_grasps_and_a_page_and_says_how_long_it_took(scene):
 
 
 @pytest.mark.skipif(not (inference.TRAINED_MODEL.is_file() or inference.RELEASED_MODEL.is_file()),
-                    reason="no default model yet (models/l2g_deco.pt or release/l2g_deco.pt)")
+                    reason="no default model yet (models/procedural/l2g_deco_seed0.pt or release/procedural/l2g_deco.pt)")
 def test_demo_with_the_default_model_finds_grasps_on_the_example(tmp_path):
     r = run_cli("demo", "--out", tmp_path)
     assert r.returncode == 0, r.stderr

@@ -19,16 +19,17 @@ def test_the_answer_block_matches_the_committed_reports():
 
 def test_a_changed_report_makes_the_check_fail(tmp_path):
     """The check reads the numbers: one changed cell of Table 5.1 makes it fail."""
+    lead = readme.lead_benchmark(ROOT / "reports")
     reports = tmp_path / "reports"
-    reports.mkdir()
+    (reports / lead).mkdir(parents=True)
     for name in ("table_5_1.csv", "claims.csv"):
-        (reports / name).write_text((ROOT / "reports" / name).read_text())
-    t51 = (reports / "table_5_1.csv").read_text().splitlines()
+        (reports / lead / name).write_text((ROOT / "reports" / lead / name).read_text())
+    t51 = (reports / lead / "table_5_1.csv").read_text().splitlines()
     row = next(i for i, line in enumerate(t51) if line.startswith("simulation_success,") and ",ours," in line)
     cells = t51[row].split(",")
     cells[-4] = str(float(cells[-4]) + 0.1)                     # top10 up by 10 points
     t51[row] = ",".join(cells)
-    (reports / "table_5_1.csv").write_text("\n".join(t51) + "\n")
+    (reports / lead / "table_5_1.csv").write_text("\n".join(t51) + "\n")
     copy = tmp_path / "README.md"
     copy.write_text(README.read_text())
     assert not readme.update(copy, reports, check=True)

@@ -19,7 +19,9 @@ from l2g.models.l2g import save_checkpoint as save_l2g
 from l2g.train import load_model
 
 REPO = Path(__file__).resolve().parents[1]
-RELEASED = {"models/l2g_deco.pt": ("release/l2g_deco.pt", "train_l2g@l2g_deco")}
+#: trained model -> (shipped copy, training stage, release stage), per benchmark
+RELEASED = {f"models/{b}/l2g_deco_seed0.pt": (f"release/{b}/l2g_deco.pt", "train_l2g@l2g_deco-0", "release@l2g_deco")
+            for b in ("procedural", "gpnet")}
 
 
 def md5(path) -> str:
@@ -125,14 +127,16 @@ def _md5_of(entries, path):
 
 
 def test_shipped_checkpoints_are_what_dvc_lock_says_the_pipeline_trained():
-    """release/<run>.pt is the output dvc.lock records for its `release@<run>` stage, made
-    from the very models/<run>.pt that dvc.lock records as the output of its training stage."""
+    """release/<benchmark>/<run>.pt is the output dvc.lock records for its `release@<run>`
+    stage, made from the very models/<benchmark>/<run>_seed<k>.pt that dvc.lock records as
+    the output of its training stage (for the benchmark dvc.lock was last run on)."""
     stages = _lock()
-    released = {model: v for model, v in RELEASED.items() if f"release@{Path(model).stem}" in stages}
+    released = {model: v for model, v in RELEASED.items()
+                if v[2] in stages and _md5_of(stages[v[2]]["outs"], v[0])}
     if not released:
         pytest.skip("dvc.lock has no `release@<run>` stage yet (run `dvc repro release`)")
-    for model, (shipped, trainer) in released.items():
-        stage = stages[f"release@{Path(model).stem}"]
+    for model, (shipped, trainer, releaser) in released.items():
+        stage = stages[releaser]
         assert (REPO / shipped).is_file(), f"{shipped} is missing: `git checkout -- {shipped}`"
         assert md5(REPO / shipped) == _md5_of(stage["outs"], shipped), \
             f"{shipped} is not the file dvc.lock's release stage wrote: run `dvc repro release`"
@@ -146,7 +150,7 @@ def test_shipped_checkpoints_are_what_dvc_lock_says_the_pipeline_trained():
 
 
 def test_shipped_checkpoints_load_and_predict_on_the_example():
-    present = [REPO / s for s, _ in RELEASED.values() if (REPO / s).is_file()]
+    present = [REPO / s for s, *_ in RELEASED.values() if (REPO / s).is_file()]
     if not present:
         pytest.skip("no release/*.pt in this checkout yet")
     cloud = np.load(REPO / "examples" / "mug.npy").astype(np.float64)

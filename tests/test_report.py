@@ -12,6 +12,7 @@ from l2g.config import load_params
 from l2g.metrics import METRICS
 from l2g.metrics import COUNT_COLUMNS as COUNTS
 from l2g.metrics import PERCENT_COLUMNS as TOPS
+from l2g.study import Study
 
 COUNT_COLUMNS, PERCENT_COLUMNS = list(COUNTS), list(TOPS)
 
@@ -91,30 +92,34 @@ LEVELS = {"gpnet_pointnet2": 0.3, "gpnet_deco": 0.35, "l2g_deco": 0.7, "l2g_deco
 SHIFT_DROP = 0.2      # the shift objects score this much lower than the test objects
 
 
-def _write_evaluations(ev: Path, runs) -> None:
+STUDY = Study("procedural")   # relative to the test's working directory (tmp_path)
+
+
+def _write_evaluations(study: Study, runs, seed: int = 0, offset: float = 0.0) -> None:
+    ev = study.eval_dir
     ev.mkdir(parents=True, exist_ok=True)
     for run in runs:
-        level, gp = LEVELS[run], run.startswith("gpnet")
-        _per_view(level, empty_view=gp).to_csv(ev / f"{run}_test.csv", index=False)
-        _per_view(level - SHIFT_DROP, empty_view=gp).to_csv(ev / f"{run}_shift.csv", index=False)
+        level, gp = LEVELS[run] + offset, run.startswith("gpnet")
+        _per_view(level, empty_view=gp).to_csv(study.evaluation_csv(run, seed, "test"), index=False)
+        _per_view(level - SHIFT_DROP, empty_view=gp).to_csv(study.evaluation_csv(run, seed, "shift"), index=False)
         v = _per_view(level, empty_view=gp, counts=True)
         sym = v.assign(protocol="symmetric_rotation")
         nms = v.assign(protocol="without_nms_top100" if gp else "with_gpnet_nms")
         extra = [] if gp else [v.assign(protocol="midpoint_vs_pose")]
-        pd.concat([v, sym, nms, *extra]).to_csv(ev / f"{run}_test_protocols.csv", index=False)
+        pd.concat([v, sym, nms, *extra]).to_csv(study.evaluation_csv(run, seed, "test", "protocols"), index=False)
     pd.DataFrame([{"method": "GPNet", "run": "gpnet_pointnet2", "min_s": 0.5, "max_s": 1.5, "mean_s": 1.0,
                    "machine": "test"}, {"method": "L2G", "run": "l2g_deco", "min_s": 0.01, "max_s": 0.03,
-                                        "mean_s": 0.02, "machine": "test"}]).to_csv(ev / "timing.csv", index=False)
+                                        "mean_s": 0.02, "machine": "test"}]).to_csv(study.timing, index=False)
     pd.DataFrame([{"method": m, "run": r, "shape": s, "seconds": t * (1 + 0.1 * i)}
                   for m, r, t in (("GPNet", "gpnet_pointnet2", 1.0), ("L2G", "l2g_deco", 0.02))
-                  for i, s in enumerate(SHAPES)]).to_csv(ev / "timing_per_object.csv", index=False)
+                  for i, s in enumerate(SHAPES)]).to_csv(study.timing_per_object, index=False)
 
 
 @pytest.fixture()
 def evaluated(tmp_path, monkeypatch):
     """Synthetic evaluation outputs: L2G clearly better than GPNet, GPNet has one empty view."""
     monkeypatch.chdir(tmp_path)
-    _write_evaluations(tmp_path / "reports" / "eval", LEVELS)
+    _write_evaluations(STUDY, LEVELS)
     return tmp_path, LEVELS
 
 
@@ -131,7 +136,7 @@ def _params(tmp_path, **train):
 def test_build_report(evaluated):
     tmp_path, levels = evaluated
     params = load_params(ROOT / "params.yaml", "smoke")
-    out = R.build_report(params, "data/benchmark", out_dir=tmp_path / "reports")
+    out = R.build_report(params, STUDY, out_dir=tmp_path / "reports")
     rep = tmp_path / "reports"
     # The tables keep their columns, and ours rows are the per-view CSVs' averages.
     t51 = pd.read_csv(rep / "table_5_1.csv")
@@ -180,7 +185,7 @@ def test_table_5_2_reads_the_shift_objects_and_the_thesis_shift_numbers(evaluate
     """Table 5.2's ours rows are the shift CSVs' averages (SHIFT_DROP below the test
     objects'), its thesis rows Table 5.2's, not 5.1's."""
     tmp_path, levels = evaluated
-    R.build_report(load_params(ROOT / "params.yaml", "smoke"), "data/benchmark", out_dir=tmp_path / "reports")
+    R.build_report(load_params(ROOT / "params.yaml", "smoke"), STUDY, out_dir=tmp_path / "reports")
     t52 = pd.read_csv(tmp_path / "reports" / "table_5_2.csv")
     l2g = t52[(t52["run_id"] == "l2g_deco") & (t52["metric"] == "simulation_success")].set_index("source")
     assert l2g.loc["ours", "top10"] == pytest.approx(levels["l2g_deco"] - SHIFT_DROP + 0.05)
@@ -193,7 +198,7 @@ def test_count_fair_leaves_empty_views_out(evaluated):
     """GPNet-PointNet++'s one empty view (obj_0, view 0) is left out of the first-k
     averages, as in the headline: obj_0 keeps its view 1 (0.3), not (0 + 0.3) / 2."""
     tmp_path, _ = evaluated
-    R.build_report(load_params(ROOT / "params.yaml", "smoke"), "data/benchmark", out_dir=tmp_path / "reports")
+    R.build_report(load_params(ROOT / "params.yaml", "smoke"), STUDY, out_dir=tmp_path / "reports")
     fair = pd.read_csv(tmp_path / "reports" / "count_fair.csv")
     row = fair[(fair["run"] == "GPNet-PointNet++") & (fair["protocol"] == "as evaluated")
                & (fair["metric"] == "simulation_success")].iloc[0]
@@ -205,19 +210,35 @@ def test_an_added_run_reaches_every_table_and_metric_and_a_removed_one_leaves_no
     tmp_path, _ = evaluated
     added = _params(tmp_path, l2g_runs=["l2g_deco", "l2g_deco_variant", "l2g_pointnet2"])
     rep = tmp_path / "reports"
-    R.build_report(added, "data/benchmark", out_dir=rep)
+    R.build_report(added, STUDY, out_dir=rep)
     assert "L2G-PointNet++" in (rep / "tables.md").read_text()
     assert "l2g_pointnet2" in set(pd.read_csv(rep / "table_5_1.csv")["run_id"])
     assert "L2G-PointNet++" in set(pd.read_csv(rep / "count_fair.csv")["run"])
     assert json.loads((rep / "metrics.json").read_text())["l2g_pointnet2"]["sim10"] == pytest.approx(55.0)
     removed = _params(tmp_path, l2g_runs=["l2g_deco"], gpnet_runs=["gpnet_pointnet2"])
-    R.build_report(removed, "data/benchmark", out_dir=rep)
+    R.build_report(removed, STUDY, out_dir=rep)
     md = (rep / "tables.md").read_text()
     metrics = json.loads((rep / "metrics.json").read_text())
     for gone in ("L2G-PointNet++", "GPNet-DeCo", "L2G-DeCo, classifier variant"):
         assert gone not in md, gone
     assert set(metrics) == {"gpnet_pointnet2", "l2g_deco", "speedup", "claims"}
     assert "table_5_4" not in metrics["claims"] and not (rep / "table_5_4.csv").exists()
+
+
+def test_several_seeds_are_read_together(evaluated):
+    """With seeds [0, 1] every table cell pools both seeds' views (mutation: reading the
+    first seed only, or the last, would give the one-seed level)."""
+    tmp_path, levels = evaluated
+    _write_evaluations(STUDY, LEVELS, seed=1, offset=0.1)
+    path = tmp_path / "params_seeds.yaml"
+    path.write_text((ROOT / "params.yaml").read_text().replace("\nseeds: [0]\n", "\nseeds: [0, 1]\n", 1))
+    params = load_params(path, "smoke")
+    assert params.seeds == [0, 1]
+    R.build_report(params, STUDY, out_dir=tmp_path / "two")
+    t51 = pd.read_csv(tmp_path / "two" / "table_5_1.csv")
+    l2g = t51[(t51["run_id"] == "l2g_deco") & (t51["source"] == "ours")]
+    assert l2g["top10"].to_numpy() == pytest.approx([levels["l2g_deco"] + 0.05 + 0.05] * 3)
+    assert "seeds 0, 1" in (tmp_path / "two" / "tables.md").read_text()
 
 
 def test_the_headline_runs_must_be_listed(evaluated):
@@ -231,26 +252,26 @@ def test_report_figures_one_per_table_and_per_run(evaluated):
     and each run's training curves; a run no longer listed leaves no figure."""
     tmp_path, _ = evaluated
     params = load_params(ROOT / "params.yaml", "smoke")
-    ev = tmp_path / "reports" / "eval"
     for run, name in R.study_runs(params).names.items():
         pd.DataFrame({"threshold": [0.5, 0.75, 1.0], "n": [5, 3, 0], "views_kept": [2, 1, 0],
                       "coverage": [0.4, 0.2, 0.0], "precision": [0.6, 0.8, np.nan],
                       "precision_pooled": [0.5, 0.7, np.nan], "on_curve": [True, True, False],
-                      "precision_max": [0.6, 0.8, np.nan]}).to_csv(ev / f"{run}_test_precision.csv", index=False)
-        method = params.train.configurations[run]["method"]
-        (tmp_path / "reports" / "train" / method).mkdir(parents=True, exist_ok=True)
+                      "precision_max": [0.6, 0.8, np.nan]}).to_csv(STUDY.evaluation_csv(run, 0, "test", "precision"),
+                                                                   index=False)
+        csv = STUDY.training_csv(params.train.configurations[run]["method"], run, 0)
+        csv.parent.mkdir(parents=True, exist_ok=True)
         pd.DataFrame({"epoch": [1, 2, 3], "train_total": [3.0, 2.0, 1.0], "val_total": [np.nan, 2.5, 1.5]}).to_csv(
-            tmp_path / "reports" / "train" / method / f"{run}.csv", index=False)
-    figures = tmp_path / "reports" / "figures"
+            csv, index=False)
+    figures = STUDY.figures
     figures.mkdir(parents=True)
-    (figures / "training_l2g_old_run.png").write_bytes(b"stale")
-    report = R.build_report(params, "data/benchmark", out_dir=tmp_path / "reports")
-    paths = R.report_figures(params, report, out_dir=figures)
+    (figures / "training_l2g_old_run_seed0.png").write_bytes(b"stale")
+    report = R.build_report(params, STUDY)
+    paths = R.report_figures(params, report, STUDY)
     names = sorted(p.name for p in figures.iterdir())
     assert names == sorted(["table_5_1.png", "table_5_2.png", "table_5_3.png", "table_5_4.png",
-                            "precision_coverage.png", *(f"training_{r}.png" for r in report["runs"].names)])
+                            "precision_coverage.png", *(f"training_{r}_seed0.png" for r in report["runs"].names)])
     assert all(p.stat().st_size > 5000 for p in paths.values())
-    curve = pd.read_csv(tmp_path / "reports" / "plots" / "precision_coverage.csv")
+    curve = pd.read_csv(STUDY.plots / "precision_coverage.csv")
     assert set(curve["run"]) == set(report["runs"].names.values())
     assert curve["precision_pct"].max() == pytest.approx(80.0)
 
@@ -290,8 +311,8 @@ def test_claims_read_the_split_and_the_rule_each_claim_is_about():
 def test_build_report_same_bytes_twice(evaluated):
     tmp_path, _ = evaluated
     params = load_params(ROOT / "params.yaml", "smoke")
-    R.build_report(params, "data/benchmark", out_dir=tmp_path / "a")
-    R.build_report(params, "data/benchmark", out_dir=tmp_path / "b")
+    R.build_report(params, STUDY, out_dir=tmp_path / "a")
+    R.build_report(params, STUDY, out_dir=tmp_path / "b")
     for name in ("tables.md", "claims.csv", "metrics.json", "count_fair.csv"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
 
@@ -299,7 +320,7 @@ def test_build_report_same_bytes_twice(evaluated):
 def test_missing_evaluation_is_a_value_error(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(ValueError, match="run the evaluation stages first"):
-        R.build_report(load_params(ROOT / "params.yaml", "smoke"), "data/benchmark", out_dir=tmp_path)
+        R.build_report(load_params(ROOT / "params.yaml", "smoke"), STUDY, out_dir=tmp_path)
 
 
 # --------------------------------------------------------------------------- the NMS control

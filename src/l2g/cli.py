@@ -34,7 +34,7 @@ predict    grasps for a point cloud with a trained model (L2G or GPNet)::
     (``warning: ...`` on stderr; the grasps are still computed).  GRASPS.npz: ``centers``,
     ``quaternions`` (w x y z), ``widths``, ``contacts`` (N, 2, 3), ``scores``, sorted by
     score, in the input's frame: usable as IN.npz of ``simulate``.  Without ``--model``:
-    models/l2g_deco.pt when `dvc repro` has trained it, else release/l2g_deco.pt, the
+    models/procedural/l2g_deco_seed0.pt when `dvc repro` has trained it, else release/procedural/l2g_deco.pt, the
     git-tracked copy (the ``release@l2g_deco`` stage; GPNet's model stays in models/).
 
 demo       ``predict`` on a shipped example cloud, no `dvc repro` needed::

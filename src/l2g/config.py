@@ -3,14 +3,20 @@
 `params.yaml` holds the default-scale values in one group per stage (`prepare`,
 `pretrain`, `train`, `l2g`, `gpnet`, `evaluate`) and, under `scales:`, the keys that
 the `smoke` and `paper` scales change.  The top-level `scale:` key picks one.
-:func:`load_params` merges the chosen scale's overrides into the groups and checks
-every key against the dataclasses below: an unknown or mistyped key, a missing key
-or a value of the wrong type fails at once with a message naming it.
+The top-level `benchmark:` key picks the objects, one entry of `benchmarks:` (each a
+set of `prepare` keys: where the objects come from, how many); its data, models and
+reports live under its own name (:mod:`l2g.study`).  `seed` seeds the data and the
+pretraining; `seeds` lists the seeds each run is trained and evaluated with.
+:func:`load_params` merges the benchmark's keys, then the chosen scale's overrides
+into the groups and checks every key against the dataclasses below: an unknown or
+mistyped key, a missing key or a value of the wrong type fails at once with a
+message naming it.
 """
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import re
 import typing
 from pathlib import Path
 from typing import Any
@@ -104,7 +110,9 @@ class Evaluate:
 @dataclasses.dataclass(frozen=True)
 class Params:
     scale: str
-    seed: int
+    seed: int               # data, pretraining and the claims' bootstrap; a run's seed in train/evaluate stages
+    benchmark: str          # the objects: a key of `benchmarks` (data, models, reports under its name)
+    seeds: list             # each run is trained and evaluated once per seed
     prepare: Prepare
     pretrain: Pretrain
     train: Train
@@ -117,7 +125,9 @@ class Params:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
 
-_GROUPS = {f.name: f.type for f in dataclasses.fields(Params) if f.name not in ("scale", "seed")}
+_TOP = ("scale", "seed", "benchmark", "seeds")
+_GROUPS = {f.name: f.type for f in dataclasses.fields(Params) if f.name not in _TOP}
+BENCHMARK_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 
 
 def _group_class(name: str) -> type:
@@ -161,13 +171,15 @@ def _build(group: str, values: dict) -> Any:
     return cls(**{k: _check_type(f"{group}.{k}", values[k], hints[k]) for k in known})
 
 
-def load_params(path: str | Path = "params.yaml", scale: str | None = None) -> Params:
-    """Read, merge the selected scale into, and validate `params.yaml`."""
+def load_params(path: str | Path = "params.yaml", scale: str | None = None, seed: int | None = None) -> Params:
+    """Read, merge the benchmark's and the selected scale's keys into, and validate
+    `params.yaml`.  ``seed`` (a train or evaluate stage's seed, one of ``seeds``)
+    replaces the file's ``seed``."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such parameter file")
     raw = yaml.safe_load(path.read_text()) or {}
-    top = ["scale", "seed", "scales", *_GROUPS]
+    top = [*_TOP, "benchmarks", "scales", *_GROUPS]
     _check_keys("", raw, top, require_all=True)
     scale = scale or raw["scale"]
     if scale not in SCALES:
@@ -180,6 +192,8 @@ def load_params(path: str | Path = "params.yaml", scale: str | None = None) -> P
     fields = {g: [f.name for f in dataclasses.fields(_group_class(g))] for g in _GROUPS}
     for g, values in groups.items():
         _check_keys(f"{g}.", values, fields[g], require_all=False)
+    benchmark = _check_benchmark(raw, fields["prepare"])
+    groups["prepare"].update(raw["benchmarks"][benchmark] or {})
     for name, overrides in overrides_by_scale.items():
         overrides = overrides or {}
         _check_keys(f"scales.{name}.", overrides, list(_GROUPS), require_all=False)
@@ -187,10 +201,37 @@ def load_params(path: str | Path = "params.yaml", scale: str | None = None) -> P
             _check_keys(f"scales.{name}.{g}.", values or {}, fields[g], require_all=False)
             if name == scale:
                 groups[g].update(values or {})
-    seed = _check_type("seed", raw["seed"], int)
-    params = Params(scale=scale, seed=seed, **{g: _build(g, v) for g, v in groups.items()})
+    seed = _check_type("seed", raw["seed"] if seed is None else seed, int)
+    seeds = _check_type("seeds", raw["seeds"], list)
+    if not seeds or len(set(seeds)) < len(seeds) or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+        raise ConfigError(f"params.yaml: 'seeds' should be a non-empty list of distinct integers, got {seeds!r}")
+    params = Params(scale=scale, seed=seed, benchmark=benchmark, seeds=seeds,
+                    **{g: _build(g, v) for g, v in groups.items()})
     _check_runs(params.train)
     return params
+
+
+def _check_benchmark(raw: dict, prepare_fields: list[str]) -> str:
+    """The chosen benchmark's name; every entry of ``benchmarks`` holds ``prepare`` keys."""
+    entries = raw["benchmarks"]
+    if not isinstance(entries, dict) or not entries:
+        raise ConfigError("params.yaml: 'benchmarks' should map each benchmark's name to its prepare keys")
+    for name, keys in entries.items():
+        if not isinstance(name, str) or not BENCHMARK_NAME.match(name):
+            raise ConfigError(f"params.yaml: benchmark name {name!r} should be lower case letters, digits and _ "
+                              "(it names folders)")
+        if not isinstance(keys, dict):
+            raise ConfigError(f"params.yaml: 'benchmarks.{name}' should be a mapping of prepare keys")
+        _check_keys(f"benchmarks.{name}.", keys, prepare_fields, require_all=False)
+        for key in ("objects", "shift_objects"):
+            if key not in keys:
+                raise ConfigError(f"params.yaml: missing key 'benchmarks.{name}.{key}' (where its objects come from)")
+    benchmark = raw["benchmark"]
+    if benchmark not in entries:
+        close = difflib.get_close_matches(str(benchmark), list(entries), n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else f" (known: {', '.join(entries)})"
+        raise ConfigError(f"params.yaml: 'benchmark' names no entry of 'benchmarks': {benchmark!r}{hint}")
+    return benchmark
 
 
 METHOD_NAMES = {"l2g": "L2G", "gpnet": "GPNet"}

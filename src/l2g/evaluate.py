@@ -7,7 +7,7 @@ positive ground truth.  Timing is the wall time of ``predict`` (cloud in, grasp 
 out, candidate generation and NMS included).
 
 Headline protocol (GPNet's evaluation): plain rotation distance, views without a grasp
-left out.  Beside it, for the test split, ``reports/eval/<run>_test_protocols.csv`` holds
+left out.  Beside it, for the test split, ``reports/<benchmark>/eval/<run>_seed<k>_test_protocols.csv`` holds
 per-view rows of every evaluation protocol (column ``protocol``; empty views there score
 0, with ``n_grasps`` to leave them out):
 
@@ -236,28 +236,32 @@ def simulated_predictions(model, gpnet: bool, data: GPNetData, shapes: list[str]
     return records, before_nms
 
 
-def evaluate_run(params, run: str, split: str, data_root: str | Path, progress: bool = True):
-    """Evaluate one trained configuration on a split ("test" or "shift"); writes
-    reports/eval/<run>_<split>.csv (per view), ..._precision.csv and data/eval/<run>_<split>.npz.
-    Returns (summary, per-view rows, precision-coverage)."""
+def evaluate_run(params, run: str, split: str, study, progress: bool = True):
+    """Evaluate one trained configuration, its model of seed ``params.seed``, on a split
+    ("test" or "shift") of the benchmark ``study`` (:class:`l2g.study.Study`); writes the
+    per-view CSV, the precision and protocol CSVs (test split) and the predictions' .npz
+    (``study.evaluation_csv``, ``study.predictions``).  Returns (summary, per-view rows,
+    precision-coverage)."""
     from l2g.train import load_model
 
     torch.set_num_threads(params.train.threads)
+    data_root = study.data_root
     data = GPNetData(data_root)
     shapes = {"test": data.test_shapes, "shift": data.shift_shapes}.get(split)
     if shapes is None:
         raise ValueError(f"unknown split {split!r} (test or shift)")
-    model, _ = load_model(f"models/{run}.pt")
+    model, _ = load_model(study.model(run, params.seed))
     e = params.evaluate
     object_dir = Path(data_root) / "objects"
     gpnet = params.train.configurations[run]["method"] == "gpnet"
     records, before_nms = simulated_predictions(model, gpnet, data, shapes, e.views, e.n_points, params.seed,
                                                 e.workers, progress)
     per_view, precision = score_records(records, data)
-    Path("reports/eval").mkdir(parents=True, exist_ok=True)
-    per_view.to_csv(f"reports/eval/{run}_{split}.csv", index=False, float_format="%.5g")
+    csv = lambda kind=None: study.evaluation_csv(run, params.seed, split, kind)  # noqa: E731
+    study.eval_dir.mkdir(parents=True, exist_ok=True)
+    per_view.to_csv(csv(), index=False, float_format="%.5g")
     if split == "test":
-        precision.to_csv(f"reports/eval/{run}_{split}_precision.csv", index=False, float_format="%.5g")
+        precision.to_csv(csv("precision"), index=False, float_format="%.5g")
         rows = protocol_rows(records, data, "headline") + protocol_rows(records, data, "symmetric_rotation", True)
         if gpnet:
             rows += protocol_rows(without_nms(before_nms, records, object_dir, e.workers, progress),
@@ -265,8 +269,8 @@ def evaluate_run(params, run: str, split: str, data_root: str | Path, progress: 
         else:
             rows += protocol_rows(with_nms(records), data, "with_gpnet_nms")
             rows += protocol_rows(records, data, "midpoint_vs_pose", pred_offset=0.0)
-        pd.DataFrame(rows).to_csv(f"reports/eval/{run}_{split}_protocols.csv", index=False, float_format="%.5g")
-    save_records(records, f"data/eval/{run}_{split}.npz")
+        pd.DataFrame(rows).to_csv(csv("protocols"), index=False, float_format="%.5g")
+    save_records(records, study.predictions(run, params.seed, split))
     return metrics.summarize(per_view), per_view, precision
 
 
@@ -290,9 +294,10 @@ def timing_line(timing: pd.DataFrame) -> str:
     return "summary: timing: " + ", ".join(f"{m} {v:.3f} s" for m, v in t.items()) + f" per object{ratio}"
 
 
-def time_runs(params, runs: list[str], data_root: str | Path, progress: bool = True, rounds: int = 2
+def time_runs(params, runs: list[str], study, progress: bool = True, rounds: int = 2
               ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Table 5.3 (ours): per-object inference time of each run, same process, same machine.
+    """Table 5.3 (ours): per-object inference time of each run (its model of seed
+    ``params.seed`` in the benchmark ``study``), same process, same machine.
 
     The test views are timed interleaved: on each view every run predicts in turn, in the
     reverse order on alternate rounds (A B, then B A), so that a change in the shared
@@ -307,13 +312,14 @@ def time_runs(params, runs: list[str], data_root: str | Path, progress: bool = T
     if rounds < 1:
         raise ValueError(f"rounds must be at least 1, got {rounds}")
     torch.set_num_threads(params.train.threads)
+    data_root = study.data_root
     data = GPNetData(data_root)
     e = params.evaluate
     inputs = view_inputs(data, data.test_shapes, e.views, e.n_points, params.seed)
     if not inputs:
         raise ValueError(f"no test view to time under {data_root} ({len(data.test_shapes)} test "
                          "objects, none with a view): run the prepare stage first")
-    models = {run: load_model(f"models/{run}.pt")[0].eval() for run in runs}
+    models = {run: load_model(study.model(run, params.seed))[0].eval() for run in runs}
     seconds = {run: np.zeros(len(inputs)) for run in runs}
     counts = {run: [] for run in runs}
     with torch.no_grad():

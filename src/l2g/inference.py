@@ -17,8 +17,8 @@ What a cloud must be (the frame of the benchmark the models were trained in):
   stderr as ``warning: ...`` lines; the grasps are still computed.
 
 The output is in the input's frame and directly usable by `python -m l2g simulate`.
-Without ``--model`` the default run's L2G-DeCo checkpoint is used: ``models/l2g_deco.pt``
-when `dvc repro` has trained it, else ``release/l2g_deco.pt``, the copy git ships
+Without ``--model`` the default run's L2G-DeCo checkpoint is used: ``models/procedural/l2g_deco_seed0.pt``
+when `dvc repro` has trained it, else ``release/procedural/l2g_deco.pt``, the copy git ships
 (``python -m l2g.release``, the ``release`` stage).
 """
 from __future__ import annotations
@@ -30,10 +30,10 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
-#: The default run's L2G-DeCo checkpoint as `dvc repro` trains it (`train_l2g@l2g_deco`; not in git).
-TRAINED_MODEL = REPO / "models" / "l2g_deco.pt"
+#: The default run's L2G-DeCo checkpoint as `dvc repro` trains it (`train_l2g@l2g_deco-0`; not in git).
+TRAINED_MODEL = REPO / "models" / "procedural" / "l2g_deco_seed0.pt"
 #: Its git-tracked copy (the `release` stage): what a fresh clone runs.
-RELEASED_MODEL = REPO / "release" / "l2g_deco.pt"
+RELEASED_MODEL = REPO / "release" / "procedural" / "l2g_deco.pt"
 EXAMPLES = REPO / "examples"
 #: The cloud `l2g demo` runs on.
 DEMO_CLOUD = EXAMPLES / "mug.npy"
@@ -43,8 +43,8 @@ TABLE_Z = 0.002    # m: points at or below this height are the table's (l2g.data
 OFF_CENTRE = 0.05  # m: a centroid farther than this from the z axis is warned about
 BELOW_TABLE = 0.01  # m: points lower than -BELOW_TABLE are warned about
 TABLE_FRACTION = 0.05  # warn when more than this fraction of the points are the table's
-MISSING_MODEL_FIX = ("run `dvc repro train_l2g@l2g_deco` to train it, or use the shipped "
-                     "release/l2g_deco.pt (`git checkout -- release/l2g_deco.pt` restores it)")
+MISSING_MODEL_FIX = ("run `dvc repro train_l2g@l2g_deco-0` to train it, or use the shipped "
+                     "release/procedural/l2g_deco.pt (`git checkout -- release/procedural/l2g_deco.pt` restores it)")
 
 
 class InputError(ValueError):
@@ -119,7 +119,7 @@ def load_cloud(path: str | Path, remove_table: bool = False, warn=None) -> np.nd
 
 
 def default_model() -> Path:
-    """models/l2g_deco.pt when `dvc repro` has trained it, else the shipped release/l2g_deco.pt."""
+    """models/procedural/l2g_deco_seed0.pt when `dvc repro` has trained it, else the shipped release/procedural/l2g_deco.pt."""
     for path in (TRAINED_MODEL, RELEASED_MODEL):
         if path.is_file():
             return path
@@ -134,8 +134,8 @@ def resolve_model(model_path: str | Path | None) -> Path:
         return default_model()
     path = Path(model_path)
     if not path.is_file():
-        raise InputError(f"{path}: no such checkpoint (the default run's models are models/<run>.pt, "
-                         "made by `dvc repro train_l2g@<run>` or `dvc repro train_gpnet@<run>`; the shipped ones "
+        raise InputError(f"{path}: no such checkpoint (a benchmark's models are models/<benchmark>/<run>_seed<k>.pt, "
+                         "made by `dvc repro train_l2g@<run>-<k>` or `dvc repro train_gpnet@<run>-<k>`; the shipped ones "
                          "are in release/, see release/README.md)")
     return path
 
@@ -249,8 +249,8 @@ what a cloud must be (the frame of the benchmark the models were trained in):
 warnings go to stderr and the grasps are still computed; errors are one line, exit status 2.
 The grasps are in the cloud's frame (valid input to `l2g simulate`).
 
-default model: models/l2g_deco.pt when `dvc repro` has trained it, else release/l2g_deco.pt
-(shipped with git); GPNet-PointNet++'s is models/gpnet_pointnet2.pt after `dvc repro`.
+default model: models/procedural/l2g_deco_seed0.pt when `dvc repro` has trained it, else release/procedural/l2g_deco.pt
+(shipped with git); GPNet-PointNet++'s is models/procedural/gpnet_pointnet2_seed0.pt after `dvc repro`.
 """
 
 
@@ -262,8 +262,8 @@ def add_predict_parser(subparsers) -> None:
                               epilog=PREDICT_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--cloud", required=True, help=".npy / .ply / .pcd / .xyz: " + CLOUD_HELP)
     p.add_argument("--model", default=None,
-                   help="L2G or GPNet checkpoint (default: models/l2g_deco.pt if `dvc repro` trained it, "
-                        "else the shipped release/l2g_deco.pt)")
+                   help="L2G or GPNet checkpoint (default: models/procedural/l2g_deco_seed0.pt if `dvc repro` trained it, "
+                        "else the shipped release/procedural/l2g_deco.pt)")
     p.add_argument("--out", required=True, help="output .npz (centers, quaternions, widths, contacts, scores)")
     p.add_argument("--html", default=None, help="also write a self-contained meshcat page")
     p.add_argument("--top", type=int, default=None, help="keep the K best grasps")
@@ -280,8 +280,8 @@ def add_demo_parser(subparsers) -> None:
                               epilog=PREDICT_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--cloud", default=None, help=f"another cloud (default: examples/{DEMO_CLOUD.name}): " + CLOUD_HELP)
     p.add_argument("--model", default=None,
-                   help="L2G or GPNet checkpoint (default: models/l2g_deco.pt if `dvc repro` trained it, "
-                        "else the shipped release/l2g_deco.pt)")
+                   help="L2G or GPNet checkpoint (default: models/procedural/l2g_deco_seed0.pt if `dvc repro` trained it, "
+                        "else the shipped release/procedural/l2g_deco.pt)")
     p.add_argument("--out", default="demo", metavar="DIR", help="output folder (default: demo/)")
     p.add_argument("--top", type=int, default=None, help="keep the K best grasps")
     p.add_argument("--remove-table", action="store_true", help="drop points at z <= 2 mm first")

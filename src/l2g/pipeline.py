@@ -1,8 +1,9 @@
 """Runs one stage notebook with papermill and renders the executed copy to HTML.
 
-    python -m l2g.pipeline notebooks/01_data_preparation.ipynb prepare [-p run l2g_deco]
+    python -m l2g.pipeline notebooks/01_data_preparation.ipynb prepare [--out DIR] [-p run l2g_deco]
 
-The executed notebook and its HTML go to ``reports/notebooks/<name>.{ipynb,html}``.
+The executed notebook and its HTML go to ``<DIR>/<name>.{ipynb,html}`` (dvc.yaml:
+``reports/<benchmark>/notebooks``).
 A failing cell fails the command (exit code 1) after the partial notebook is saved.
 
 In the terminal a stage shows what its notebook prints, its progress bars (as text)
@@ -140,6 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m l2g.pipeline", description=__doc__.splitlines()[0])
     parser.add_argument("notebook")
     parser.add_argument("name")
+    parser.add_argument("--out", default=str(OUT_DIR), help="folder of the executed notebook and its HTML")
     parser.add_argument("-p", "--parameter", nargs=2, action="append", default=[], metavar=("KEY", "VALUE"))
     args = parser.parse_args(argv)
     if not Path(args.notebook).is_file():
@@ -147,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     t0 = time.perf_counter()
     try:
-        executed = run_notebook(args.notebook, args.name, dict(args.parameter))
+        executed = run_notebook(args.notebook, args.name, dict(args.parameter), out_dir=args.out)
     except Exception as exc:  # papermill raises PapermillExecutionError with the cell's traceback
         print(f"error: notebook {args.notebook} failed: {str(exc).strip().splitlines()[-1] if str(exc).strip() else exc}",
               file=sys.stderr)

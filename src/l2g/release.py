@@ -1,15 +1,15 @@
-"""The shipped checkpoints: ``release/<run>.pt``, git-tracked copies of what `dvc repro` trains.
+"""The shipped checkpoints: ``release/<benchmark>/<run>.pt``, git-tracked copies of what `dvc repro` trains.
 
 A fresh clone has no ``models/`` (they are DVC outputs, and there is no DVC remote), so
-the ``release@<run>`` stages copy the default run's two headline models, L2G-DeCo and
-GPNet-PointNet++, to ``release/`` (``cache: false``: git holds them) and ``l2g predict``
-/ ``l2g demo`` fall back to them.  A released checkpoint is an ordinary l2g checkpoint
+the ``release@<run>`` stages copy a benchmark's L2G-DeCo model (its first seed's) to
+``release/<benchmark>/`` (``cache: false``: git holds them) and ``l2g predict`` /
+``l2g demo`` fall back to the procedural benchmark's.  A released checkpoint is an ordinary l2g checkpoint
 (``l2g.train.load_model`` and ``torch.load(weights_only=True)`` read it) holding
 
 * the source's ``kind``, ``version``, ``config`` and ``state_dict``: every weight as
   it was trained (float32, bit for bit: the same predictions, nothing to measure);
 * its ``extra`` without the training state: ``history`` (the per-epoch losses, which are
-  ``reports/train/<method>/<run>.csv``, and their wall-clock ``seconds``, which differ on
+  ``reports/<benchmark>/train/<method>/<run>_seed<k>.csv``, and their wall-clock ``seconds``, which differ on
   every run) and whatever resume state a file may carry (``optimizer``, ``scheduler``,
   ``rng_state``); ``fingerprint`` (the run's settings: the point count ``predict`` samples
   to), ``epoch`` and ``method`` stay, and ``released_from`` names the source file;
@@ -24,8 +24,8 @@ GPNet-PointNet++, to ``release/`` (``cache: false``: git holds them) and ``l2g p
 (an empty list: the same model).  The ``release@<run>`` stages' ``dvc.lock`` entries tie
 the shipped files to the trained ones (``tests/test_release.py`` checks them)::
 
-    python -m l2g.release models/l2g_deco.pt --out release     # release@l2g_deco
-    python -m l2g.release --check models/l2g_deco.pt release/l2g_deco.pt
+    python -m l2g.release models/procedural/l2g_deco_seed0.pt --out release/procedural --name l2g_deco
+    python -m l2g.release --check models/procedural/l2g_deco_seed0.pt release/procedural/l2g_deco.pt
 """
 from __future__ import annotations
 
@@ -139,6 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("checkpoints", nargs="+", type=Path,
                         help="checkpoints to release (or, with --check, SOURCE RELEASE)")
     parser.add_argument("--out", type=Path, default=Path("release"), help="folder of the releases (default release/)")
+    parser.add_argument("--name", help="the release's file name without .pt (one checkpoint; default: its own name)")
     parser.add_argument("--check", action="store_true", help="compare SOURCE and RELEASE instead of writing")
     args = parser.parse_args(argv)
     try:
@@ -151,8 +152,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{args.checkpoints[1]}: {'the same model as' if not problems else 'NOT the model of'} "
                   f"{args.checkpoints[0]}")
             return 1 if problems else 0
+        if args.name and len(args.checkpoints) != 1:
+            parser.error("--name takes one checkpoint")
         for src in args.checkpoints:
-            dst = release_checkpoint(src, args.out / src.name)
+            dst = release_checkpoint(src, args.out / (f"{args.name}.pt" if args.name else src.name))
             problems = check_release(src, dst)
             if problems:
                 raise ValueError(f"{dst} does not reproduce {src}: {problems[0]}")

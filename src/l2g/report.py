@@ -1,5 +1,6 @@
 """Tables 5.1-5.4 of the thesis, ours beside the thesis' published numbers, the claims,
-the report's figures and ``reports/metrics.json``.
+the report's figures and ``metrics.json``, for one benchmark (its files: :mod:`l2g.study`;
+everything is written to ``reports/<benchmark>/``).
 
 The runs come from params.yaml: every run of ``train.gpnet_runs`` and ``train.l2g_runs``
 (each evaluated on the test objects) is a row of Table 5.1, except L2G's classifier
@@ -15,10 +16,16 @@ CSV columns (stable, for scripts):
 Fractions in [0, 1].  The thesis' numbers: docs/thesis_tables.csv (Tables 5.1, 5.2, 5.4,
 percent, copied from the thesis) and :data:`THESIS_5_3`; see docs/published_numbers.md.
 
-`reports/tables.md` shows each table in the thesis' shape: one table per metric, rows
+`reports/<benchmark>/tables.md` shows each table in the thesis' shape: one table per metric, rows
 the runs, columns top 10/30/50/100 % for ours, the thesis and the difference
 (percentage points), then the count-fair and protocol tables and the claims.
 Headline protocol: GPNet's (views without a grasp left out, plain rotation distance).
+
+Seeds: with several seeds (params.yaml ``seeds``) a run's per-view rows of every seed
+are read together (column ``seed``); a table cell is then the mean over the objects of
+each object's mean over its views of every seed, and the claims' intervals resample
+seeds and objects (:mod:`l2g.claims`).  Figure 5.1, the outcomes by object and Table
+5.3 use the first seed's models.
 """
 from __future__ import annotations
 
@@ -51,8 +58,6 @@ THESIS_5_3 = {"GPNet": (1.18, 44.04, 10.24), "L2G": (0.02, 0.27, 0.08)}
 THESIS_MACHINE = "GPU (thesis)"
 #: The thesis' two headline models (GPNet, L2G): Table 5.2, Table 5.3, the claims, Figure 5.1.
 HEADLINE = ("gpnet_pointnet2", "l2g_deco")
-EVAL_DIR = Path("reports/eval")
-TRAIN_DIR = Path("reports/train")
 
 
 def load_thesis(path: str | Path = THESIS_CSV) -> dict[str, dict]:
@@ -272,7 +277,7 @@ def verdicts_markdown(claims: list[C.Claim]) -> str:
 
 def write_tables(tables: dict[str, tuple[str, pd.DataFrame]], out_dir: str | Path,
                  sections: list[str]) -> Path:
-    """Each table as CSV; the Markdown `sections` in one page, reports/tables.md."""
+    """Each table as CSV; the Markdown `sections` in one page, tables.md."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     for key, (_, df) in tables.items():
@@ -298,6 +303,22 @@ def _read(path: Path) -> pd.DataFrame:
     if not path.is_file():
         raise ValueError(f"{path}: missing; run the evaluation stages first (dvc repro)")
     return pd.read_csv(path)
+
+
+def read_seeds(study, run: str, seeds, split: str, kind: str | None = None) -> pd.DataFrame:
+    """A run's evaluation CSV of every seed, one frame with a ``seed`` column."""
+    return pd.concat([_read(study.evaluation_csv(run, s, split, kind)).assign(seed=int(s)) for s in seeds],
+                     ignore_index=True)
+
+
+def mean_precision(study, run: str, seeds) -> pd.DataFrame:
+    """The precision-coverage rows of a run (per score threshold), averaged over its seeds."""
+    frames = [_read(study.evaluation_csv(run, s, "test", "precision")) for s in seeds]
+    if len(frames) == 1:
+        return frames[0]
+    pc = pd.concat(frames).groupby("threshold", sort=True).mean(numeric_only=True).reset_index()
+    pc["on_curve"] = pc["on_curve"] > 0   # a threshold on the curve of any seed
+    return pc
 
 
 def empty_view_table(per_view: dict[tuple[str, str], pd.DataFrame]) -> pd.DataFrame:
@@ -467,29 +488,32 @@ def key_metrics(runs: Runs, t51: pd.DataFrame, t54: pd.DataFrame | None, t53: pd
     return out
 
 
-def build_report(params, data_root, out_dir: str | Path = "reports") -> dict:
+def build_report(params, study, out_dir: str | Path | None = None) -> dict:
     """Tables 5.1-5.4 (CSV + Markdown), count-fair and protocol tables, the claims and
-    reports/metrics.json from the evaluation outputs of the runs params.yaml lists.
-    Returns {"tables", "claims", "markdown", "summary", "runs"}."""
+    metrics.json from the evaluation outputs (every seed of params.yaml's ``seeds``) of the
+    runs params.yaml lists, in the benchmark ``study`` (:class:`l2g.study.Study`); written
+    to ``out_dir`` (default: the benchmark's reports folder).
+    Returns {"tables", "claims", "markdown", "summary", "runs", "per_view"}."""
     runs = study_runs(params)
     thesis = load_thesis()
     by_name = thesis_by_name(thesis)
     gpnet, l2g = runs.headline
+    seeds = params.seeds
     keys = [(r, "test") for r in runs.names] + [(r, "shift") for r in runs.headline]
-    per_view = {key: _read(EVAL_DIR / f"{key[0]}_{key[1]}.csv") for key in keys}
+    per_view = {key: read_seeds(study, key[0], seeds, key[1]) for key in keys}
     summ = {key: summarize(pv) for key, pv in per_view.items()}
     t51 = results_table({r: summ[(r, "test")] for r in runs.table_5_1}, runs.names, by_name["5.1"])
     t52 = results_table({r: summ[(r, "shift")] for r in runs.headline}, runs.names, by_name["5.2"])
     t54 = (results_table({r: summ[(r, "test")] for r in [runs.base, *runs.variants]}, runs.names, by_name["5.4"])
            if runs.variants else None)
-    timing = _read(EVAL_DIR / "timing.csv")
+    timing = _read(study.timing)
     t53 = timing_table({r.method: {"run": r.run, "min_s": r.min_s, "max_s": r.max_s, "mean_s": r.mean_s}
                         for r in timing.itertuples()}, machine=str(timing["machine"].iloc[0]))
-    protocol_rows = {runs.name(r): _read(EVAL_DIR / f"{r}_test_protocols.csv") for r in runs.names}
+    protocol_rows = {runs.name(r): read_seeds(study, r, seeds, "test", "protocols") for r in runs.names}
     count_fair = count_fair_table(protocol_rows)
     protocols = protocol_table(protocol_rows)
     empty = empty_view_table({(runs.name(r), s): per_view[(r, s)] for r, s in keys})
-    claims = build_claims(params, runs, per_view, _read(EVAL_DIR / "timing_per_object.csv"), thesis)
+    claims = build_claims(params, runs, per_view, _read(study.timing_per_object), thesis)
     claims_df = C.claims_table(claims)
 
     tables = {
@@ -503,7 +527,9 @@ def build_report(params, data_root, out_dir: str | Path = "reports") -> dict:
         "empty_views": ("Views without a grasp", empty),
         "claims": ("Claims", claims_df),
     }
-    notes = (f"Scale `{params.scale}`, seed {params.seed}; runs from params.yaml: "
+    seed_note = (f"seed {seeds[0]}" if len(seeds) == 1 else
+                 f"seeds {', '.join(map(str, seeds))} (each cell pooled over the seeds' views)")
+    notes = (f"Benchmark `{params.benchmark}`, scale `{params.scale}`, {seed_note}; runs from params.yaml: "
              + ", ".join(f"`{r}` ({n})" for r, n in runs.names.items()) + ". Percent with one decimal; *diff* = "
              "ours - thesis in percentage points. The thesis' numbers: docs/thesis_tables.csv (copied from the "
              "thesis; docs/published_numbers.md). **Headline protocol: GPNet's** (a view without a grasp is left "
@@ -516,7 +542,7 @@ def build_report(params, data_root, out_dir: str | Path = "reports") -> dict:
     sections = [
         "# Results\n", notes,
         "## Verdicts\n", verdicts_markdown(claims),
-        "Figures: `reports/figures/` (Tables 5.1-5.4 as bars with 95 % intervals, precision-coverage, "
+        f"Figures: `reports/{params.benchmark}/figures/` (Tables 5.1-5.4 as bars with 95 % intervals, precision-coverage, "
         "training curves per run, Figure 5.1, outcomes by object).\n",
         shaped_markdown(t51, tables["table_5_1"][0]),
         shaped_markdown(t52, tables["table_5_2"][0] + " (thesis' GPNet: feature extractor not named)"),
@@ -540,7 +566,7 @@ def build_report(params, data_root, out_dir: str | Path = "reports") -> dict:
             [[r.run, r.split, r.views, r.empty_views, pct(r.empty_rate)] for r in empty.itertuples()]),
         claims_markdown(claims),
     ]
-    out_dir = Path(out_dir)
+    out_dir = Path(out_dir) if out_dir is not None else study.reports
     for stale in ("table_5_4.csv",):       # a table the runs no longer make leaves nothing behind
         (out_dir / stale).unlink(missing_ok=True)
     write_tables(tables, out_dir, sections)
@@ -621,16 +647,17 @@ def plot_timing(t53: pd.DataFrame, per_object: pd.DataFrame, path: str | Path):
     return fig
 
 
-def plot_precision_coverage(runs: Runs, out_dir: str | Path = "reports/figures", plot_dir: str | Path | None = None):
+def plot_precision_coverage(runs: Runs, study, seeds, out_dir: str | Path, plot_dir: str | Path | None = None):
     """Precision against coverage as the original evaluator draws it (left), and precision
     against the score threshold (right: the original's mean over views and objects, solid;
-    pooled over all kept grasps, dashed, a labelled extra), percent, one line per run.
-    ``plot_dir`` also gets the curve as ``precision_coverage.csv`` for `dvc plots`."""
+    pooled over all kept grasps, dashed, a labelled extra), percent, one line per run
+    (the mean over its seeds).  ``plot_dir`` also gets the curve as ``precision_coverage.csv``
+    for `dvc plots`."""
     import matplotlib.pyplot as plt
     fig, (ax, by_score) = plt.subplots(1, 2, figsize=(10.5, 3.8))
     long = []
     for i, (run, name) in enumerate(runs.names.items()):
-        pc = _read(EVAL_DIR / f"{run}_test_precision.csv")
+        pc = mean_precision(study, run, seeds)
         curve = pc[pc["on_curve"]].sort_values("coverage")
         ax.plot(100 * curve["coverage"], 100 * curve["precision_max"], marker="o", markersize=3, label=name,
                 color=f"C{i}")
@@ -652,32 +679,37 @@ def plot_precision_coverage(runs: Runs, out_dir: str | Path = "reports/figures",
     return fig
 
 
-def training_history(params, run: str) -> pd.DataFrame:
+def training_history(params, study, run: str, seed: int) -> pd.DataFrame:
     method = params.train.configurations[run]["method"]
-    return _read(TRAIN_DIR / method / f"{run}.csv")
+    return _read(study.training_csv(method, run, seed))
 
 
-def plot_training_curves(params, runs: Runs, out_dir: str | Path = "reports/figures") -> dict[str, Path]:
-    """Each run's training curves (:func:`l2g.train.plot_history`) as a figure of its own,
-    ``reports/figures/training_<run>.png``."""
+def plot_training_curves(params, runs: Runs, study, out_dir: str | Path) -> dict[str, Path]:
+    """Each run's training curves of each seed (:func:`l2g.train.plot_history`) as a figure
+    of its own, ``training_<run>_seed<k>.png``; keyed ``<run>_seed<k>``."""
     import matplotlib.pyplot as plt
 
+    from l2g.study import run_key
     from l2g.train import plot_history
     paths = {}
     for run, name in runs.names.items():
-        fig = plot_history(training_history(params, run), f"{name} (`{run}`): training curves per epoch")
-        paths[run] = Path(out_dir) / f"training_{run}.png"
-        fig.savefig(paths[run], dpi=90)
-        plt.close(fig)
+        for seed in params.seeds:
+            key = run_key(run, seed)
+            fig = plot_history(training_history(params, study, run, seed),
+                               f"{name} (`{run}`), seed {seed}: training curves per epoch")
+            paths[key] = Path(out_dir) / f"training_{key}.png"
+            fig.savefig(paths[key], dpi=90)
+            plt.close(fig)
     return paths
 
 
-def report_figures(params, report: dict, out_dir: str | Path = "reports/figures") -> dict[str, Path]:
+def report_figures(params, report: dict, study, out_dir: str | Path | None = None) -> dict[str, Path]:
     """Every figure of the report but Figure 5.1 and the outcomes (their own functions):
-    Tables 5.1-5.4, precision-coverage, training curves.  The folder is emptied first, so
-    that a run no longer listed leaves no figure behind."""
+    Tables 5.1-5.4, precision-coverage, training curves, in ``out_dir`` (default: the
+    benchmark's figures folder).  The folder is emptied first, so that a run no longer
+    listed leaves no figure behind."""
     import matplotlib.pyplot as plt
-    out_dir = Path(out_dir)
+    out_dir = Path(out_dir) if out_dir is not None else study.figures
     if out_dir.is_dir():
         shutil.rmtree(out_dir)
     out_dir.mkdir(parents=True)
@@ -690,23 +722,25 @@ def report_figures(params, report: dict, out_dir: str | Path = "reports/figures"
             plt.close(plot_results_table(table, {r: pv[(r, split)] for r in set(table["run_id"])}, params.seed,
                                          title, paths[key]))
     paths["table_5_3"] = out_dir / "table_5_3.png"
-    plt.close(plot_timing(tables["table_5_3"][1], _read(EVAL_DIR / "timing_per_object.csv"), paths["table_5_3"]))
-    plt.close(plot_precision_coverage(runs, out_dir, plot_dir=Path("reports/plots")))
+    plt.close(plot_timing(tables["table_5_3"][1], _read(study.timing_per_object), paths["table_5_3"]))
+    plt.close(plot_precision_coverage(runs, study, params.seeds, out_dir, plot_dir=study.plots))
     paths["precision_coverage"] = out_dir / "precision_coverage.png"
-    paths.update({f"training_{r}": p for r, p in plot_training_curves(params, runs, out_dir).items()})
+    paths.update({f"training_{k}": p for k, p in plot_training_curves(params, runs, study, out_dir).items()})
     return paths
 
 
-def figure_5_1(params, data_root, runs=HEADLINE, out_dir: str | Path = "reports/figures"):
-    """Figure 5.1 per method: test objects (view 0), their clouds and grasps coloured by the
-    simulator's verdict; a self-contained meshcat page and a PNG preview (its Chromium
-    screenshot, see :func:`l2g.viz.write_figure`) each."""
+def figure_5_1(params, study, runs=HEADLINE, out_dir: str | Path | None = None):
+    """Figure 5.1 per method (its first seed's model): test objects (view 0), their clouds
+    and grasps coloured by the simulator's verdict; a self-contained meshcat page and a PNG
+    preview (its Chromium screenshot, see :func:`l2g.viz.write_figure`) each, in ``out_dir``
+    (default: the benchmark's figures folder)."""
     from l2g.data.layout import GPNetData
     from l2g.objects.loader import load_object
     from l2g.viz import GREEN, RED, write_figure
 
+    data_root = study.data_root
     data = GPNetData(data_root)
-    out_dir = Path(out_dir)
+    out_dir = Path(out_dir) if out_dir is not None else study.figures
     out_dir.mkdir(parents=True, exist_ok=True)
     # One test object per category first, so the figure shows the variety of the set.
     by_category = {}
@@ -715,7 +749,7 @@ def figure_5_1(params, data_root, runs=HEADLINE, out_dir: str | Path = "reports/
     shapes = list(dict.fromkeys([*by_category.values(), *data.test_shapes]))[: params.evaluate.figure_objects]
     pngs = {}
     for run in runs:
-        pred = np.load(Path("data/eval") / f"{run}_test.npz")
+        pred = np.load(study.predictions(run, params.seeds[0], "test"))
         items = []
         for shape in shapes:
             sel = (pred["shapes"] == shape) & (pred["views"] == 0)
@@ -740,7 +774,7 @@ OUTCOMES = {int(s): s.name.lower() for s in Status}
 def object_outcomes(pred, grasps_of) -> pd.DataFrame:
     """Per object, pooled over its views' kept grasps: how the predictions end in simulation.
 
-    ``pred``: the arrays of a ``data/eval/<run>_<split>.npz`` (``shapes``, ``centers``,
+    ``pred``: the arrays of a ``data/<benchmark>/eval/<run>_seed<k>_<split>.npz`` (``shapes``, ``centers``,
     ``quaternions``, ``widths``, ``status``); ``grasps_of(shape)``: the object's annotated
     grasps (``GPNetData.grasps``).  Columns: shape, grasps, annotated_success (the share of
     the object's annotated grasps that succeed: how forgiving it is), rule_based_success
@@ -787,15 +821,17 @@ def object_outcomes(pred, grasps_of) -> pd.DataFrame:
     return df.drop(columns="failed").sort_values(["success", "shape"], kind="stable").reset_index(drop=True)
 
 
-def outcomes_by_object(params, data_root, runs=None, out_dir: str | Path = "reports") -> pd.DataFrame:
-    """:func:`object_outcomes` of each run's test predictions, one CSV
-    (``reports/outcomes_by_object.csv``, column ``run`` first); default runs: Table 5.1's."""
+def outcomes_by_object(params, study, runs=None, out_dir: str | Path | None = None) -> pd.DataFrame:
+    """:func:`object_outcomes` of each run's test predictions (its first seed's), one CSV
+    (``outcomes_by_object.csv`` in ``out_dir``, default the benchmark's reports folder,
+    column ``run`` first); default runs: Table 5.1's."""
     from l2g.data.layout import GPNetData
 
-    data = GPNetData(data_root)
+    data = GPNetData(study.data_root)
+    out_dir = Path(out_dir) if out_dir is not None else study.reports
     frames = []
     for run in runs or study_runs(params).table_5_1:
-        path = Path("data/eval") / f"{run}_test.npz"
+        path = study.predictions(run, params.seeds[0], "test")
         if not path.is_file():
             raise ValueError(f"{path}: missing; run the evaluation stages first (dvc repro)")
         frames.append(object_outcomes(np.load(path), data.grasps).assign(
@@ -829,7 +865,7 @@ def outcomes_markdown(outcomes: pd.DataFrame, worst: int = 5) -> str:
     return "\n".join(parts)
 
 
-def plot_outcomes_by_object(outcomes: pd.DataFrame, out_dir: str | Path = "reports/figures"):
+def plot_outcomes_by_object(outcomes: pd.DataFrame, out_dir: str | Path):
     """Stacked bars per object of how its grasps end in simulation, one panel per run,
     objects in the order of the last run's simulation success (L2G-DeCo in Table 5.1's
     order); a dot marks the rule-based success."""

@@ -1,0 +1,110 @@
+"""Where the study's stages read and write: one folder per benchmark, one file per run
+and seed.
+
+A benchmark (params.yaml ``benchmark:``, e.g. ``procedural`` or ``gpnet``) keeps all of
+its files under its own name, so several live side by side and are committed together::
+
+    data/<benchmark>/benchmark/            GPNet's layout (l2g.data.layout): objects, views, grasps
+    data/<benchmark>/pretrain_shapes.npz   unlabelled shapes for DeCo
+    data/<benchmark>/eval/<key>_<split>.npz      every predicted grasp and its verdict
+    models/<benchmark>/deco_pretrained.pt
+    models/<benchmark>/<key>.pt
+    reports/<benchmark>/                   tables.md, the tables' CSVs, metrics.json, figures/,
+                                           plots/, notebooks/, data/, eval/, train/<method>/
+
+where ``<key>`` is ``<run>_seed<k>``: the run's id (a key of ``train.configurations``)
+and the seed it was trained and evaluated with (one of params.yaml's ``seeds``).
+dvc.yaml spells the same paths; tests/test_study.py checks that the two agree.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+
+def run_key(run: str, seed: int) -> str:
+    """The name of a run's files for one seed: ``l2g_deco_seed0``."""
+    return f"{run}_seed{int(seed)}"
+
+
+@dataclass(frozen=True)
+class Study:
+    benchmark: str
+    root: Path = Path(".")
+
+    @classmethod
+    def of(cls, params, root: str | Path = ".") -> "Study":
+        return cls(params.benchmark, Path(root))
+
+    # ------------------------------------------------------------------ data
+    @property
+    def data_dir(self) -> Path:
+        return self.root / "data" / self.benchmark
+
+    @property
+    def data_root(self) -> Path:
+        """The prepared benchmark in GPNet's layout."""
+        return self.data_dir / "benchmark"
+
+    @property
+    def pretrain_shapes(self) -> Path:
+        return self.data_dir / "pretrain_shapes.npz"
+
+    def predictions(self, run: str, seed: int, split: str) -> Path:
+        return self.data_dir / "eval" / f"{run_key(run, seed)}_{split}.npz"
+
+    # ------------------------------------------------------------------ models
+    @property
+    def models(self) -> Path:
+        return self.root / "models" / self.benchmark
+
+    @property
+    def encoder(self) -> Path:
+        return self.models / "deco_pretrained.pt"
+
+    def model(self, run: str, seed: int) -> Path:
+        return self.models / f"{run_key(run, seed)}.pt"
+
+    # ------------------------------------------------------------------ reports
+    @property
+    def reports(self) -> Path:
+        return self.root / "reports" / self.benchmark
+
+    @property
+    def notebooks(self) -> Path:
+        return self.reports / "notebooks"
+
+    @property
+    def figures(self) -> Path:
+        return self.reports / "figures"
+
+    @property
+    def plots(self) -> Path:
+        return self.reports / "plots"
+
+    @property
+    def data_reports(self) -> Path:
+        return self.reports / "data"
+
+    @property
+    def eval_dir(self) -> Path:
+        return self.reports / "eval"
+
+    def training_csv(self, method: str, run: str, seed: int) -> Path:
+        return self.reports / "train" / method / f"{run_key(run, seed)}.csv"
+
+    def evaluation_csv(self, run: str, seed: int, split: str, kind: str | None = None) -> Path:
+        """Per view (``kind`` None), or ``precision`` / ``protocols`` (test split)."""
+        return self.eval_dir / f"{run_key(run, seed)}_{split}{'_' + kind if kind else ''}.csv"
+
+    @property
+    def timing(self) -> Path:
+        return self.eval_dir / "timing.csv"
+
+    @property
+    def timing_per_object(self) -> Path:
+        return self.eval_dir / "timing_per_object.csv"
+
+    @property
+    def pretrain_metrics(self) -> Path:
+        return self.reports / "pretrain_metrics.json"
