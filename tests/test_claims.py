@@ -107,3 +107,145 @@ def test_thesis_verdict_from_the_published_values():
     assert claim.thesis_verdict == C.HOLDS and claim.verdict == C.INCONCLUSIVE
     table = C.claims_table([claim])
     assert len(table) == 12 and np.allclose(table["thesis"], 0.1)
+
+
+# --------------------------------------------------------------------------- several seeds
+def seeded(*frames) -> pd.DataFrame:
+    """Per-view rows of several seeds: frame k gets ``seed`` = k."""
+    return pd.concat([f.assign(seed=k) for k, f in enumerate(frames)], ignore_index=True)
+
+
+def _ref_means(v, idx):
+    """Today's (objects-only) claims._means, copied so that the reference cannot drift."""
+    v = v[idx]
+    ok = ~np.isnan(v)
+    count = ok.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, np.where(ok, v, 0.0).sum(axis=1) / np.maximum(count, 1), np.nan)
+
+
+def _reference(series, combine, seed, n_boot=C.N_BOOT):
+    """The objects-only bootstrap as it stood before seeds: per-object Series -> (est, low, high)."""
+    shapes = sorted(set().union(*(s.index for s in series)))
+    values = [s.reindex(shapes).to_numpy(float) for s in series]
+    n = len(shapes)
+    idx = np.random.default_rng(seed).integers(0, n, size=(n_boot, n))
+    est = combine(*(float(_ref_means(v, np.arange(n)[None])[0]) for v in values))
+    boots = combine(*(_ref_means(v, idx) for v in values))
+    boots = boots[~np.isnan(boots)]
+    a = (1 - 0.95) / 2                    # as the old code had it (0.025000000000000022, not 0.025)
+    return est, float(np.quantile(boots, a)), float(np.quantile(boots, 1 - a))
+
+
+def _noisy(shift: float, nan_every: int = 0, rng_seed: int = 0, sd: float = 0.2) -> pd.DataFrame:
+    """Per-view rows, two views per object that differ, some cells NaN."""
+    rng = np.random.default_rng(rng_seed)
+    rows = [{"shape": s, "view": v, "metric": m,
+             **{c: np.nan if nan_every and (i + v) % nan_every == 0 else 0.5 + shift + sd * rng.standard_normal()
+                for c in PERCENT_COLUMNS}}
+            for i, s in enumerate(SHAPES) for v in range(2) for m in METRICS]
+    return pd.DataFrame(rows)
+
+
+def _obj(df, metric="coverage", col="top10"):
+    rows = df[df["metric"] == metric]
+    return rows.groupby("shape")[col].mean()
+
+
+@pytest.mark.parametrize("seed_column", [None, 0, 7])
+@pytest.mark.parametrize("boot_seed", [0, 11])
+def test_one_seed_is_bit_identical_to_the_objects_only_bootstrap(seed_column, boot_seed):
+    # Guards against any change of the one-seed numbers: a different RNG stream or draw
+    # order for the objects, seed draws taken from the object stream, a different NaN
+    # handling or summation order. Exact equality, no tolerance.
+    a, b = _noisy(0.1, nan_every=5, rng_seed=1), _noisy(0.0, nan_every=7, rng_seed=2)
+    ref = {"diff": _reference([_obj(a), _obj(b)], lambda x, y: x - y, boot_seed),
+           "ratio": _reference([_obj(a), _obj(b)], lambda x, y: x / y, boot_seed),
+           "drop": _reference([_obj(a, "simulation_success", "top10"), _obj(a, "simulation_success", "top100"),
+                               _obj(b, "simulation_success", "top10"), _obj(b, "simulation_success", "top100")],
+                              lambda a1, a2, b1, b2: (b1 - b2) - (a1 - a2), boot_seed),
+           "cell": _reference([_obj(a)], lambda x: x, boot_seed)[1:]}
+    if seed_column is not None:
+        a, b = a.assign(seed=seed_column), b.assign(seed=seed_column)
+    pa, pb = C.per_object(a, "coverage", "top10"), C.per_object(b, "coverage", "top10")
+    assert C.paired_difference(pa, pb, boot_seed) == ref["diff"]
+    assert C.paired_ratio(pa, pb, boot_seed) == ref["ratio"]
+    assert C.drop_difference(a, b, boot_seed) == ref["drop"]
+    assert C.object_interval(a, "coverage", "top10", boot_seed) == ref["cell"]
+    q = C.outperforms("t", "t", "every", ("A", a), {"B": b}, seed=boot_seed).quantities[
+        list(METRICS).index("coverage") * len(PERCENT_COLUMNS) + list(PERCENT_COLUMNS).index("top10")]
+    assert (q.estimate, q.low, q.high) == ref["diff"]
+
+
+def test_one_seed_decision_rule_is_unchanged_and_several_seeds_say_so():
+    # Guards against the report printing the objects-only rule for runs of several seeds
+    # (or the one-seed text changing).
+    assert C.decision_rule(1) == C.DECISION_RULE
+    assert "over the test objects (2000 resamples" in C.DECISION_RULE and "seeds" not in C.DECISION_RULE
+    assert "over the 3 training seeds and the test objects" in C.decision_rule(3)
+
+
+def test_seed_offsets_widen_the_interval():
+    # Guards against ignoring the seeds in the resamples (always averaging all of them) and
+    # against drawing a seed afresh for each object (runs nested in objects, as rliable's
+    # task bootstrap does): a seed's offset would then average out over the 30 objects and
+    # widen the interval by about 14 % here, against 120 % with the seeds drawn once per resample.
+    b = _noisy(0.0, rng_seed=2, sd=0.1)
+    a1 = _noisy(0.1, rng_seed=1, sd=0.1)
+    a2 = seeded(_noisy(0.15, rng_seed=1, sd=0.1), _noisy(0.05, rng_seed=1, sd=0.1))  # a1 +- 0.05
+    est1, lo1, hi1 = C.paired_difference(_obj(a1), _obj(b), 0)
+    est2, lo2, hi2 = C.paired_difference(C.per_object(a2, "coverage", "top10"), _obj(b), 0)
+    assert est2 == pytest.approx(est1)
+    assert hi2 - lo2 > 1.5 * (hi1 - lo1)
+
+
+def test_identical_seeds_keep_the_one_seed_interval():
+    # Guards against seeds adding spread where they do not differ, and against the seed
+    # draws shifting the object draws (e.g. seeds drawn first from the object generator:
+    # a slightly different interval).
+    a, b = _noisy(0.1, rng_seed=1), _noisy(0.0, rng_seed=2)
+    one = C.paired_difference(_obj(a), _obj(b), 3)
+    two = C.paired_difference(C.per_object(seeded(a, a), "coverage", "top10"),
+                              C.per_object(seeded(b, b, b), "coverage", "top10"), 3)
+    assert two == pytest.approx(one, rel=1e-9)
+
+
+def test_estimate_is_the_mean_over_seeds_of_the_object_means():
+    # Guards against pooling all (seed, object) values into one mean: here that gives
+    # 30 / 40 = 0.75, the mean over seeds of the per-seed means 0.5.
+    full = pd.Series(1.0, index=SHAPES)
+    part = pd.Series(0.0, index=SHAPES[:10])
+    a = pd.DataFrame([full, part], index=[0, 1])          # seeds x shapes, NaN where seed 1 lacks an object
+    zero = pd.Series(0.0, index=SHAPES)
+    assert C.paired_difference(a, zero, 0)[0] == pytest.approx(0.5)
+    assert C.object_interval(seeded(per_view(lambda m, c, i: 0.2), per_view(lambda m, c, i: 0.6)),
+                             "coverage", "top10", 0) == pytest.approx((0.2, 0.6))
+    # The ratio (the speed claim's form) takes seeds the same way: mean over seeds 2 / 1.
+    times = pd.DataFrame([pd.Series(1.0, index=SHAPES), pd.Series(3.0, index=SHAPES)])
+    assert C.paired_ratio(times, pd.Series(1.0, index=SHAPES), 0) == pytest.approx((2.0, 1.0, 3.0))
+
+
+def test_seeds_are_drawn_apart_for_each_method():
+    # Guards against one seed draw shared by both methods: with the same +-0.05 seed
+    # offsets on both sides the offsets would then cancel in every resample and leave a
+    # zero-width interval; drawn apart, the difference of drawn offsets spans +-0.1.
+    base = _noisy(0.0, rng_seed=1)
+    two = seeded(_noisy(0.05, rng_seed=1), _noisy(-0.05, rng_seed=1))
+    est, lo, hi = C.paired_difference(C.per_object(two, "coverage", "top10"),
+                                      C.per_object(two, "coverage", "top10"), 0)
+    assert est == pytest.approx(0) and C.paired_difference(_obj(base), _obj(base), 0) == (0, 0, 0)
+    assert lo == pytest.approx(-0.1) and hi == pytest.approx(0.1)
+
+
+def test_drop_uses_one_seed_draw_per_method_for_both_columns():
+    # Guards against drawing seeds per table rather than per method: a seed's offset,
+    # the same at top 10 % and top 100 %, cancels in its own drop only when both columns
+    # see the same drawn seeds; then the interval is the one-seed one.
+    flat = per_view(lambda m, c, i: 0.8)
+    dropping = per_view(lambda m, c, i: 0.8 - (0.3 if c == "top100" else 0.0) + 0.01 * (i % 5))
+    shifted = seeded(per_view(lambda m, c, i: 0.9), per_view(lambda m, c, i: 0.7))   # flat +- 0.1
+    one = C.drop_difference(flat, dropping, 0)
+    two = C.drop_difference(shifted, dropping, 0)
+    assert two == pytest.approx(one, rel=1e-9) and one[0] == pytest.approx(0.3)
+    claim = C.more_stable(("L2G", shifted), {"GPNet": seeded(dropping, dropping)}, seed=0)
+    assert claim.verdict == C.HOLDS

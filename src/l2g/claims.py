@@ -2,12 +2,24 @@
 
 Every claim rests on a few quantities (differences between two methods' averages, or a
 speed ratio), each compared with a threshold (0, or 20 for "dozens of times faster").
-Each quantity gets a 95 % bootstrap confidence interval over the test objects: the
-objects are resampled with replacement (the same resampled objects for both methods and
-for every quantity of a claim: paired), ``N_BOOT`` times from a fixed seed, and the
-interval is the 2.5th-97.5th percentile of the resampled quantity.
+A method's average is the mean over its training seeds of the mean over the test objects
+(one seed: the mean over the objects).  Each quantity gets a 95 % bootstrap confidence
+interval over the objects and, with several seeds, the seeds: each of ``N_BOOT`` resamples
+(fixed seed) draws the objects with replacement, the same objects for both methods and for
+every quantity of a claim (paired), and for each method its seeds with replacement (drawn
+apart from the objects, so that with one seed the draws are the objects-only ones); the
+drawn seeds apply to every drawn object, a seed being one trained model evaluated on all
+objects.  The interval is the 2.5th-97.5th percentile of the resampled quantity.
 
-Decision rule (:data:`DECISION_RULE`, printed in the report):
+No maintained library fits this two-level paired design: ``scipy.stats.bootstrap``
+resamples one axis (``paired=True``: one index array for all samples), a single level;
+rliable 1.2.0's ``StratifiedBootstrap(task_bootstrap=True)`` resamples tasks but draws the
+runs afresh within each task (runs nested in tasks, not one seed across all objects), gives
+every array the same indices (the methods' seeds would be paired too; its independent
+variant resamples no tasks) and draws from numpy's global ``np.random.choice``, not its
+``random_state``.  So it is numpy here.
+
+Decision rule (:func:`decision_rule`, printed in the report; :data:`DECISION_RULE` for one seed):
 
 * a quantity is *above* its threshold when its whole interval is above it, *below* when
   its whole interval is below it, *undecided* otherwise;
@@ -31,15 +43,26 @@ LEVEL = 0.95
 DOZENS = 20.0
 HOLDS, FAILS, INCONCLUSIVE = "holds", "does not hold", "inconclusive"
 
-DECISION_RULE = (
-    f"Each claim rests on quantities (a difference of two averages, or a speed ratio) with a "
-    f"{LEVEL:.0%} bootstrap confidence interval over the test objects ({N_BOOT} resamples of the "
-    f"objects with replacement, paired: the same resampled objects for both methods, fixed seed). "
-    f"A quantity is *above* its threshold (0, or {DOZENS:g}x for the speed ratio) when its whole "
-    f"interval is above it, *below* when its whole interval is below it, else *undecided*. "
-    f"Claims about **every** quantity: holds if all are above, does not hold if any is below, "
-    f"else inconclusive. Claims about **most** quantities (n of them): holds if more than n/2 are "
-    f"above, does not hold if at least n/2 are below, else inconclusive.")
+def decision_rule(n_seeds: int = 1) -> str:
+    """The decision rule as the report prints it, for runs of `n_seeds` training seeds."""
+    if n_seeds == 1:
+        interval = (f"over the test objects ({N_BOOT} resamples of the objects with replacement, paired: "
+                    f"the same resampled objects for both methods, fixed seed)")
+    else:
+        interval = (f"over the {n_seeds} training seeds and the test objects ({N_BOOT} resamples, fixed seed, "
+                    f"each drawing the objects with replacement, paired: the same for both methods, and each "
+                    f"method's seeds with replacement; a method's average is the mean over the drawn seeds of "
+                    f"each one's mean over the drawn objects)")
+    return (f"Each claim rests on quantities (a difference of two averages, or a speed ratio) with a "
+            f"{LEVEL:.0%} bootstrap confidence interval {interval}. "
+            f"A quantity is *above* its threshold (0, or {DOZENS:g}x for the speed ratio) when its whole "
+            f"interval is above it, *below* when its whole interval is below it, else *undecided*. "
+            f"Claims about **every** quantity: holds if all are above, does not hold if any is below, "
+            f"else inconclusive. Claims about **most** quantities (n of them): holds if more than n/2 are "
+            f"above, does not hold if at least n/2 are below, else inconclusive.")
+
+
+DECISION_RULE = decision_rule(1)
 
 
 @dataclasses.dataclass
@@ -96,10 +119,15 @@ def decide(sides: list[str], rule: str) -> str:
 
 
 # --------------------------------------------------------------------------- bootstrap
-def per_object(per_view: pd.DataFrame, metric: str, column: str) -> pd.Series:
-    """Per-object value of one metric / column: the mean over the object's views (NaN left out)."""
+def per_object(per_view: pd.DataFrame, metric: str, column: str) -> pd.Series | pd.DataFrame:
+    """Per-object value of one metric / column: the mean over the object's views (NaN left out).
+
+    A Series indexed by shape when `per_view` has no ``seed`` column (one seed); else a
+    DataFrame with one row per seed and one column per shape (NaN where a seed lacks it)."""
     rows = per_view[per_view["metric"] == metric]
-    return rows.groupby("shape", sort=True)[column].mean()
+    if "seed" not in rows:
+        return rows.groupby("shape", sort=True)[column].mean()
+    return rows.groupby(["seed", "shape"], sort=True)[column].mean().unstack("shape")
 
 
 def resample(n_objects: int, seed: int, n_boot: int = N_BOOT) -> np.ndarray:
@@ -109,23 +137,44 @@ def resample(n_objects: int, seed: int, n_boot: int = N_BOOT) -> np.ndarray:
     return np.random.default_rng(seed).integers(0, n_objects, size=(n_boot, n_objects))
 
 
-def _means(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """Mean of each resample, NaN left out (an all-NaN resample gives NaN)."""
-    v = values[idx]
+def resample_seeds(n_seeds: int, seed: int, method: int, n_boot: int = N_BOOT) -> np.ndarray:
+    """(n_boot, n_seeds) seed indices of the `method`-th method of a quantity, drawn with
+    replacement from a stream of their own (the object draws of :func:`resample` stay as they are)."""
+    return np.random.default_rng([seed, 1 + method]).integers(0, n_seeds, size=(n_boot, n_seeds))
+
+
+def _nanmean_last(v: np.ndarray) -> np.ndarray:
+    """Mean over the last axis, NaN left out (all NaN gives NaN)."""
     ok = ~np.isnan(v)
-    count = ok.sum(axis=1)
+    count = ok.sum(axis=-1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(count > 0, np.where(ok, v, 0.0).sum(axis=1) / np.maximum(count, 1), np.nan)
+        return np.where(count > 0, np.where(ok, v, 0.0).sum(axis=-1) / np.maximum(count, 1), np.nan)
+
+
+def _means(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Mean of each resample of one seed's per-object `values`, NaN left out (an all-NaN resample gives NaN)."""
+    return _nanmean_last(values[idx])
+
+
+def _seed_means(values: np.ndarray, objects: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    """`values` (n_seeds, n_objects); per resample, the mean over the drawn `seeds` (n_boot, n_seeds)
+    of each drawn seed's mean over the drawn `objects` (n_boot, n_objects), NaN left out.  The drawn
+    seeds apply to every drawn object: a seed is one trained model, evaluated on all objects."""
+    per_seed = _nanmean_last(values[:, objects])            # (n_seeds, n_boot)
+    return _nanmean_last(np.take_along_axis(per_seed.T, seeds, axis=1))
 
 
 def _nanmean(v: np.ndarray) -> float:
-    """Mean with NaN left out; NaN (no warning) when nothing is left."""
+    """Mean with NaN left out; NaN (no warning) when nothing is left (report.py's object_interval uses it)."""
     return float(_means(np.asarray(v, float), np.arange(len(v))[None])[0]) if len(v) else np.nan
 
 
-def _aligned(*series: pd.Series) -> tuple[list[np.ndarray], int]:
-    shapes = sorted(set().union(*(s.index for s in series)))
-    return [s.reindex(shapes).to_numpy(float) for s in series], len(shapes)
+def _aligned(*tables: pd.Series | pd.DataFrame) -> tuple[list[np.ndarray], int]:
+    """Each per-object Series (one seed) or seeds x shapes DataFrame as an (n_seeds, n_objects)
+    array over the union of their objects, sorted."""
+    tables = [t.to_frame().T if isinstance(t, pd.Series) else t for t in tables]
+    shapes = sorted(set().union(*(t.columns for t in tables)))
+    return [t.reindex(columns=shapes).to_numpy(float) for t in tables], len(shapes)
 
 
 def _interval(estimate: float, boots: np.ndarray) -> tuple[float, float]:
@@ -136,32 +185,44 @@ def _interval(estimate: float, boots: np.ndarray) -> tuple[float, float]:
     return float(np.quantile(boots, a)), float(np.quantile(boots, 1 - a))
 
 
-def paired_difference(a: pd.Series, b: pd.Series, seed: int, n_boot: int = N_BOOT) -> tuple[float, float, float]:
-    """mean(a) - mean(b) over objects (per-object Series, same objects) and its bootstrap interval."""
-    (va, vb), n = _aligned(a, b)
-    idx = resample(n, seed, n_boot)
-    est = _nanmean(va) - _nanmean(vb)
-    return (est, *_interval(est, _means(va, idx) - _means(vb, idx)))
+def _bootstrap(tables: list, methods: list[int], combine, seed: int, n_boot: int) -> tuple[float, float, float]:
+    """combine(mean of each table) and its interval.  `tables`: per-object Series / seeds x shapes
+    DataFrames; `methods`: the method each comes from (tables of one method share its seed draws)."""
+    arrays, n = _aligned(*tables)
+    objects = resample(n, seed, n_boot)
+    seeds = {}
+    for m, v in zip(methods, arrays):
+        seeds.setdefault(m, resample_seeds(len(v), seed, m, n_boot))
+    est = combine(*(_seed_means(v, np.arange(n)[None], np.arange(len(v))[None])[0] for v in arrays))
+    return (float(est), *_interval(est, combine(*(_seed_means(v, objects, seeds[m])
+                                                   for v, m in zip(arrays, methods)))))
 
 
-def paired_ratio(a: pd.Series, b: pd.Series, seed: int, n_boot: int = N_BOOT) -> tuple[float, float, float]:
-    """mean(a) / mean(b) over objects and its bootstrap interval."""
-    (va, vb), n = _aligned(a, b)
-    idx = resample(n, seed, n_boot)
-    est = _nanmean(va) / _nanmean(vb)
-    return (est, *_interval(est, _means(va, idx) / _means(vb, idx)))
+def paired_difference(a, b, seed: int, n_boot: int = N_BOOT) -> tuple[float, float, float]:
+    """mean(a) - mean(b) (per-object Series or seeds x shapes DataFrames) and its bootstrap interval."""
+    return _bootstrap([a, b], [0, 1], lambda x, y: x - y, seed, n_boot)
+
+
+def paired_ratio(a, b, seed: int, n_boot: int = N_BOOT) -> tuple[float, float, float]:
+    """mean(a) / mean(b) and its bootstrap interval."""
+    return _bootstrap([a, b], [0, 1], lambda x, y: x / y, seed, n_boot)
 
 
 def drop_difference(a: pd.DataFrame, b: pd.DataFrame, seed: int, first: str = "top10", last: str = "top100",
                     n_boot: int = N_BOOT) -> tuple[float, float, float]:
     """(drop of b) - (drop of a), drop = simulation success at `first` minus at `last`;
-    > 0 when a's success is the more stable one.  `a`, `b`: per-view rows."""
+    > 0 when a's success is the more stable one.  `a`, `b`: per-view rows (``seed`` column optional)."""
     s = [per_object(df, "simulation_success", col) for df in (a, b) for col in (first, last)]
-    (a1, a2, b1, b2), n = _aligned(*s)
-    idx = resample(n, seed, n_boot)
-    est = (_nanmean(b1) - _nanmean(b2)) - (_nanmean(a1) - _nanmean(a2))
-    boots = (_means(b1, idx) - _means(b2, idx)) - (_means(a1, idx) - _means(a2, idx))
-    return (est, *_interval(est, boots))
+    return _bootstrap(s, [0, 0, 1, 1], lambda a1, a2, b1, b2: (b1 - b2) - (a1 - a2), seed, n_boot)
+
+
+def object_interval(per_view: pd.DataFrame, metric: str, column: str, seed: int,
+                    n_boot: int = N_BOOT) -> tuple[float, float]:
+    """The interval of one run's mean (a table cell), resampled as the claims resample it."""
+    values = per_object(per_view, metric, column)
+    if not values.size:
+        return np.nan, np.nan
+    return _bootstrap([values], [0], lambda x: x, seed, n_boot)[1:]
 
 
 # --------------------------------------------------------------------------- the claims
@@ -174,8 +235,9 @@ def outperforms(key: str, text: str, rule: str, ours: tuple[str, pd.DataFrame], 
                 seed: int, thesis: dict | None = None, columns=PERCENT_COLUMNS, n_boot: int = N_BOOT) -> Claim:
     """`ours` better than each of `others` on every metric and column (differences of means).
 
-    `ours` = (label, per-view rows); `others` = {label: per-view rows}; `thesis` =
-    {(label, metric, column): fraction} for the thesis' value of each quantity.
+    `ours` = (label, per-view rows, a ``seed`` column for several seeds); `others` =
+    {label: per-view rows}; `thesis` = {(label, metric, column): fraction} for the thesis'
+    value of each quantity.
     """
     name, mine = ours
     thesis = thesis or {}
