@@ -57,3 +57,19 @@ def test_no_committed_text_points_outside_the_repository():
     outside = re.compile(r"\.\./shared|/work/")
     offenders = [f for f in files if not f.startswith("tests/") and outside.search((ROOT / f).read_text())]
     assert offenders == []
+
+
+def test_the_index_leads_with_the_thesis_benchmark_and_links_each_report(tmp_path):
+    """reports/tables.md: the thesis' benchmark (gpnet) before the procedural one, whatever
+    the folders' order; each section links its own full report."""
+    lead = readme.lead_benchmark(ROOT / "reports")
+    for name in ("procedural", "gpnet"):
+        (tmp_path / name).mkdir()
+        for f in ("table_5_1.csv", "claims.csv"):
+            (tmp_path / name / f).write_text((ROOT / "reports" / lead / f).read_text())
+    page = readme.index_page(tmp_path)
+    assert page.index("## `gpnet`") < page.index("## `procedural`")
+    assert "(gpnet/tables.md)" in page and "(procedural/tables.md)" in page
+    assert readme.lead_benchmark(tmp_path) == "gpnet"
+    (tmp_path / "gpnet" / "table_5_1.csv").unlink()
+    assert readme.lead_benchmark(tmp_path) == "procedural" and "## `gpnet`" not in readme.index_page(tmp_path)

@@ -238,7 +238,8 @@ def test_several_seeds_are_read_together(evaluated):
     t51 = pd.read_csv(tmp_path / "two" / "table_5_1.csv")
     l2g = t51[(t51["run_id"] == "l2g_deco") & (t51["source"] == "ours")]
     assert l2g["top10"].to_numpy() == pytest.approx([levels["l2g_deco"] + 0.05 + 0.05] * 3)
-    assert "seeds 0, 1" in (tmp_path / "two" / "tables.md").read_text()
+    md = (tmp_path / "two" / "tables.md").read_text()
+    assert "seeds 0, 1" in md and "| seed 0 alone |" in md
 
 
 def test_the_headline_runs_must_be_listed(evaluated):

@@ -241,8 +241,8 @@ def timing_markdown(t53: pd.DataFrame, title: str) -> str:
                               "thesis mean"], rows))
 
 
-def claims_markdown(claims: list[C.Claim]) -> str:
-    parts = ["## Claims\n", f"**Decision rule.** {C.DECISION_RULE}\n"]
+def claims_markdown(claims: list[C.Claim], n_seeds: int = 1) -> str:
+    parts = ["## Claims\n", f"**Decision rule.** {C.decision_rule(n_seeds)}\n"]
     for c in claims:
         rule = "every quantity" if c.rule == "every" else "most quantities"
         parts.append(f"### {c.text}: **{c.verdict}**\n\nRule: {rule} above the threshold. "
@@ -261,18 +261,22 @@ def _claim_format(claim: C.Claim):
     return pp
 
 
-def verdicts_markdown(claims: list[C.Claim]) -> str:
-    """One line per claim: its verdict and the quantity that decides it, with its interval."""
+def verdicts_markdown(claims: list[C.Claim], first_seed: tuple[int, list[C.Claim]] | None = None) -> str:
+    """One line per claim: its verdict and the quantity that decides it, with its interval;
+    with ``first_seed`` ((seed, its claims), when several seeds were run) also the verdict
+    that seed alone gives."""
     rows = []
+    alone = {c.key: c.verdict for c in first_seed[1]} if first_seed else {}
     for c in claims:
         fmt = _claim_format(c)
         # The quantity nearest to its threshold (relative to its interval) decides the verdict.
         q = min(c.quantities, key=lambda q: abs(q.estimate - q.threshold) / max(q.high - q.low, 1e-12)
                 if not np.isnan(q.estimate) else np.inf)
-        rows.append([c.text, f"**{c.verdict}**", f"{sum(x.side == 'above' for x in c.quantities)} of "
+        rows.append([c.text, f"**{c.verdict}**", *([alone.get(c.key, "")] if first_seed else []),
+                     f"{sum(x.side == 'above' for x in c.quantities)} of "
                      f"{len(c.quantities)}", q.label, f"{fmt(q.estimate)} [{fmt(q.low)}, {fmt(q.high)}]"])
-    return markdown_table(["claim", "verdict", "quantities above threshold", "closest call",
-                           "ours [95 % CI]"], rows)
+    return markdown_table(["claim", "verdict", *([f"seed {first_seed[0]} alone"] if first_seed else []),
+                           "quantities above threshold", "closest call", "ours [95 % CI]"], rows)
 
 
 def write_tables(tables: dict[str, tuple[str, pd.DataFrame]], out_dir: str | Path,
@@ -513,8 +517,13 @@ def build_report(params, study, out_dir: str | Path | None = None) -> dict:
     count_fair = count_fair_table(protocol_rows)
     protocols = protocol_table(protocol_rows)
     empty = empty_view_table({(runs.name(r), s): per_view[(r, s)] for r, s in keys})
-    claims = build_claims(params, runs, per_view, _read(study.timing_per_object), thesis)
+    timing_per_object = _read(study.timing_per_object)
+    claims = build_claims(params, runs, per_view, timing_per_object, thesis)
     claims_df = C.claims_table(claims)
+    first_seed = None    # several seeds: each verdict beside the one the first seed alone gives
+    if len(seeds) > 1:
+        alone = {k: pv[pv["seed"] == seeds[0]].drop(columns="seed") for k, pv in per_view.items()}
+        first_seed = (seeds[0], build_claims(params, runs, alone, timing_per_object, thesis))
 
     tables = {
         "table_5_1": ("Table 5.1: test objects", t51),
@@ -541,7 +550,7 @@ def build_report(params, study, out_dir: str | Path | None = None) -> dict:
     closer = closer_protocol(protocols, t51, runs.name(l2g))
     sections = [
         "# Results\n", notes,
-        "## Verdicts\n", verdicts_markdown(claims),
+        "## Verdicts\n", verdicts_markdown(claims, first_seed),
         f"Figures: `reports/{params.benchmark}/figures/` (Tables 5.1-5.4 as bars with 95 % intervals, precision-coverage, "
         "training curves per run, Figure 5.1, outcomes by object).\n",
         shaped_markdown(t51, tables["table_5_1"][0]),
@@ -564,7 +573,7 @@ def build_report(params, study, out_dir: str | Path | None = None) -> dict:
         f"### {tables['empty_views'][0]}\n\nLeft out of the headline averages (GPNet's protocol).\n\n" + markdown_table(
             ["run", "split", "views", "empty views", "empty rate (%)"],
             [[r.run, r.split, r.views, r.empty_views, pct(r.empty_rate)] for r in empty.itertuples()]),
-        claims_markdown(claims),
+        claims_markdown(claims, len(seeds)),
     ]
     out_dir = Path(out_dir) if out_dir is not None else study.reports
     for stale in ("table_5_4.csv",):       # a table the runs no longer make leaves nothing behind
@@ -578,12 +587,8 @@ def build_report(params, study, out_dir: str | Path | None = None) -> dict:
 # --------------------------------------------------------------------------- figures
 def object_interval(per_view: pd.DataFrame, metric: str, column: str, seed: int,
                     n_boot: int = C.N_BOOT) -> tuple[float, float]:
-    """The 95 % bootstrap interval of a table cell over the objects (as the claims resample them)."""
-    values = C.per_object(per_view, metric, column).to_numpy(float)
-    if not len(values):
-        return np.nan, np.nan
-    est = C._nanmean(values)
-    return C._interval(est, C._means(values, C.resample(len(values), seed, n_boot)))
+    """The 95 % bootstrap interval of a table cell over the objects (and seeds), as the claims resample them."""
+    return C.object_interval(per_view, metric, column, seed, n_boot)
 
 
 def plot_results_table(table: pd.DataFrame, per_view: dict[str, pd.DataFrame], seed: int, title: str,
