@@ -1,5 +1,6 @@
 """Tests of l2g.objects: procedural meshes, the benchmark catalog, writing and loading."""
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -295,3 +296,135 @@ def test_loader_errors(tmp_path):
             load_object(tmp_path / name)
         assert isinstance(err.value, ValueError)
         assert name in str(err.value) and "\n" not in str(err.value)
+
+
+# --------------------------------------------------------------------------- real objects
+# Copies of GPNet-simulator's gpnet_data/ and pybullet-object-models' ycb_objects/, kept
+# beside the repository (not part of it): skipped where they are absent.
+DATASETS = Path(__file__).resolve().parents[1] / ".." / "shared" / "datasets"
+GPNET, YCB = DATASETS / "gpnet_objects", DATASETS / "ycb_objects"
+needs_gpnet = pytest.mark.skipif(not (GPNET / "urdf").is_dir(), reason=f"no copy of GPNet's objects at {GPNET}")
+needs_ycb = pytest.mark.skipif(not YCB.is_dir(), reason=f"no copy of pybullet-object-models' YCB objects at {YCB}")
+
+
+def small_gpnet(tmp_path, train=("box003", "1d4480abe9aa45ce51a99c0e19a8a54"), test=("cylinder005",)):
+    """A gpnet_data/ folder with its own split files over the copy's urdf/ and processed/."""
+    root = tmp_path / "gpnet_data"
+    root.mkdir()
+    for sub in ("urdf", "processed"):
+        (root / sub).symlink_to(GPNET / sub, target_is_directory=True)
+    (root / "train_set.csv").write_text("".join(f"{n}\n" for n in train))
+    (root / "test_set.csv").write_text("".join(f"{n}\n" for n in test))
+    return root
+
+
+def test_category_from_name():
+    from l2g.objects import category_from_name
+    assert [category_from_name(n) for n in ("box007", "cylinder019", "bowl_003", "soda_can_012",
+                                            "1d4480abe9aa45ce51a99c0e19a8a54", "mug")] == \
+        ["box", "cylinder", "bowl", "soda_can", "shapenetsem", "mug"]
+
+
+@needs_gpnet
+def test_gpnet_objects_keep_urdf_mass_and_parts(tmp_path):
+    from l2g.objects import gpnet_objects
+    specs = gpnet_objects(small_gpnet(tmp_path), 5, 1)   # a split with fewer shapes gives them all
+    assert [(s.name, s.category, s.split) for s in specs] == [
+        ("box003", "box", "train"), ("1d4480abe9aa45ce51a99c0e19a8a54", "shapenetsem", "train"),
+        ("cylinder005", "cylinder", "test")]
+    for s in specs:
+        urdf = GPNET / "urdf" / f"{s.name}.urdf"
+        assert s.mass == object_mass(urdf) and s.mass < 0.002       # GPNet's sub-gram masses, as given
+        given = load_collision_parts(urdf)
+        assert len(s.parts) == len(given) and all(np.array_equal(a, b) for a, b in zip(s.parts, given))
+        assert s.mesh.is_watertight and abs(s.mesh.bounds[0, 2]) < 1e-3     # its own frame, on z = 0
+        assert s.source.startswith(f"gpnet:urdf/{s.name}.urdf")
+
+
+@needs_ycb
+def test_ycb_objects_real_size_urdf_mass_at_rest():
+    from l2g.objects import folder_objects
+    specs = folder_objects(YCB, 2)                      # the first two by sorted name
+    assert [(s.name, s.category) for s in specs] == [("shift_ycb_banana", "ycb_banana"),
+                                                     ("shift_ycb_chips_can", "ycb_chips_can")]
+    banana, can = specs
+    assert "visual mesh textured_simple_reoriented.obj" in banana.source        # it has one
+    assert "textured.obj not found: mesh from the collision parts" in can.source  # the copy lacks it
+    for s, folder in zip(specs, ("YcbBanana", "YcbChipsCan")):
+        urdf = YCB / folder / "model.urdf"
+        assert s.mass == object_mass(urdf) and s.mass > 0.05      # the URDF's real mass (kg)
+        given = np.vstack(load_collision_parts(urdf))              # with the URDF's scale and origin
+        parts = np.vstack(s.parts)
+        assert len(s.parts) == len(load_collision_parts(urdf))
+        # real size: the same solid turned (distances kept), extents those of the collision mesh
+        def diameter(v):
+            return np.linalg.norm(v[:, None] - v[None], axis=-1).max()
+        assert diameter(parts) == pytest.approx(diameter(given), rel=1e-9)
+        assert np.allclose(np.sort(np.ptp(parts, axis=0)), np.sort(np.ptp(given, axis=0)), atol=0.003)
+        assert np.allclose(np.sort(s.mesh.extents), np.sort(np.ptp(given, axis=0)), atol=0.005)
+        # at rest: the collision parts (what the simulator stands on the table) on z = 0, centred
+        lo, hi = parts.min(axis=0), parts.max(axis=0)
+        assert abs(lo[2]) < 1e-12 and np.abs((lo[:2] + hi[:2]) / 2).max() < 1e-12
+        assert abs(s.mesh.bounds[0, 2]) < 0.003          # the visual mesh within V-HACD's mm of them
+        assert s.mesh.is_watertight and len(s.mesh.faces) <= 3000
+    assert banana.mesh.extents.max() > 0.19 and can.mesh.extents.max() > 0.24   # never rescaled
+    # deterministic, and the same object whatever n
+    again = folder_objects(YCB, 1)[0]
+    assert np.array_equal(again.mesh.vertices, banana.mesh.vertices) and again.source == banana.source
+
+
+def _one_line(exc_info, *words):
+    msg = str(exc_info.value)
+    assert isinstance(exc_info.value, ValueError) and "\n" not in msg, msg
+    for w in words:
+        assert str(w) in msg, msg
+
+
+@needs_gpnet
+def test_real_object_folder_errors(tmp_path):
+    from l2g.objects import folder_objects, gpnet_objects
+    with pytest.raises(ObjectLoadError) as err:
+        benchmark_objects(0, 1, 1, 0, objects=str(tmp_path / "nowhere"))
+    _one_line(err, "prepare.objects", tmp_path / "nowhere", "no such folder", "gpnet_data")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ObjectLoadError) as err:
+        gpnet_objects(tmp_path / "empty", 1, 1)
+    _one_line(err, "prepare.objects", tmp_path / "empty" / "train_set.csv", "no such split file")
+    for split in ("train", "test"):
+        (tmp_path / "empty" / f"{split}_set.csv").write_text("box003\n")
+    with pytest.raises(ObjectLoadError) as err:
+        gpnet_objects(tmp_path / "empty", 1, 1)
+    _one_line(err, "prepare.objects", tmp_path / "empty", "no urdf/ folder")
+    for split in ("train", "test"):
+        (tmp_path / "empty" / f"{split}_set.csv").unlink()
+    root = small_gpnet(tmp_path)
+    (root / "test_set.csv").unlink()
+    with pytest.raises(ObjectLoadError) as err:
+        gpnet_objects(root, 1, 1)
+    _one_line(err, "prepare.objects", root / "test_set.csv", "no such split file")
+    (root / "test_set.csv").write_text("box003_typo\n")
+    with pytest.raises(ObjectLoadError) as err:
+        gpnet_objects(root, 1, 1)
+    _one_line(err, root / "urdf" / "box003_typo.urdf", "no such file", "test_set.csv")
+    (root / "test_set.csv").write_text("\n")
+    with pytest.raises(ObjectLoadError) as err:
+        gpnet_objects(root, 1, 1)
+    _one_line(err, root / "test_set.csv", "lists no shape")
+    # the shift set: a missing folder, one without objects, a subfolder without model.urdf
+    with pytest.raises(ObjectLoadError) as err:
+        benchmark_objects(0, 0, 0, 1, shift_objects=str(tmp_path / "nowhere"))
+    _one_line(err, "prepare.shift_objects", tmp_path / "nowhere", "no such folder")
+    with pytest.raises(ObjectLoadError) as err:
+        folder_objects(tmp_path / "empty", 1)
+    _one_line(err, "prepare.shift_objects", tmp_path / "empty", "no object", "model.urdf")
+    ycb = tmp_path / "ycb_objects"
+    (ycb / "YcbThing").mkdir(parents=True)
+    (ycb / "YcbOther").mkdir()
+    (ycb / "YcbOther" / "model.urdf").write_text("<robot><link>")
+    with pytest.raises(ObjectLoadError) as err:
+        folder_objects(ycb, 1)
+    _one_line(err, "prepare.shift_objects", ycb / "YcbThing", "no model.urdf")
+    (ycb / "YcbThing").rmdir()
+    with pytest.raises(ObjectLoadError) as err:   # a malformed URDF: its path, one line
+        folder_objects(ycb, 1)
+    _one_line(err, "prepare.shift_objects", ycb / "YcbOther" / "model.urdf", "not valid XML")

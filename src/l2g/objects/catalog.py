@@ -18,33 +18,49 @@ one for meshes with a natural up axis, else the most probable one), rescaled to 
 random 5-12 cm largest side (4-8 cm for the ball) and put at rest.
 
 Real objects can replace the procedural ones (:func:`benchmark_objects` ``objects=`` /
-``shift_objects=``): GPNet-simulator's ``gpnet_data/`` folder (``urdf/<shape>.urdf``,
-``processed/<shape>.obj`` convex-decomposed, ``train_set.csv`` / ``test_set.csv``)
-for train and test, and any folder of meshes (e.g. YCB's) for the shift set.  A
-GPNet object keeps its frame and its parts (the simulator uses them as given); its
-rendering mesh is the union of the parts.  A folder mesh is made solid, turned to
-its most probable stable pose and put at rest, at the file's scale (metres).
+``shift_objects=``):
+
+- train and test: GPNet-simulator's ``gpnet_data/`` folder (``urdf/<shape>.urdf``,
+  ``processed/<shape>.obj`` convex-decomposed, ``train_set.csv`` / ``test_set.csv``),
+  :func:`gpnet_objects`.  A GPNet object keeps its frame, its URDF mass and its parts
+  (the simulator uses them as given); its rendering mesh is the union of the parts.
+  Category: ``box`` / ``cylinder`` for GPNet's synthetic shapes, ``shapenetsem`` for
+  the ShapeNetSem hashes (GPNet ships no finer category; :func:`category_from_name`).
+- the shift set: a folder of mesh / URDF files, or pybullet-object-models'
+  ``ycb_objects/`` (``<Name>/model.urdf`` per object), :func:`folder_objects`: the
+  first ``n_shift`` by sorted name, at the files' real size (never rescaled).  A URDF
+  object keeps its URDF's scale and origins, its mass and its collision (V-HACD)
+  parts; its rendering mesh is the visual mesh when its files exist, else the union
+  of the parts (``ObjectSpec.source`` says which); it is turned to its most probable
+  stable pose on the parts' hull and its parts rest on z = 0.  A plain mesh file is
+  made solid, turned to its most probable stable pose and put at rest.
+
+A missing or malformed folder raises :class:`ObjectLoadError` (a ``ValueError``)
+with one line naming the ``prepare.`` parameter, the path and what was expected.
 
 Every object is written with its convex decomposition ``<name>_vhacd.obj`` (``o``
 parts; the URDF's collision mesh, :mod:`l2g.objects.decompose`) beside the watertight
 ``<name>.obj`` (the URDF's visual mesh: rendering and annotation).
 
 Every ``ObjectSpec.source`` says where its mesh came from, e.g.
-``procedural:bowl seed=[0, 0, 0, 3]`` (the argument of ``default_rng``) or
-``pybullet_data:duck_vhacd.obj scale=0.05321 (...)`` (scale applied to the file's units).
+``procedural:bowl seed=[0, 0, 0, 3]`` (the argument of ``default_rng``),
+``pybullet_data:duck_vhacd.obj scale=0.05321 (...)`` (scale applied to the file's units),
+``gpnet:urdf/box003.urdf (...)`` or ``urdf:YcbBanana/model.urdf (visual mesh ...)``.
 """
 from __future__ import annotations
 
 import functools
 import itertools
 import pathlib
+import re
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 import trimesh
 
-from .loader import ObjectLoadError, load_collision_parts, load_object, load_object_folder, object_mass
+from .loader import (ObjectLoadError, load_collision_parts, load_object, load_object_folder, object_mass,
+                     urdf_meshes)
 from .procedural import CATEGORIES, make_object, rest_on_table
 
 SPLIT_CODES = {"train": 0, "test": 1, "shift": 2, "pretrain": 3}
@@ -84,8 +100,8 @@ class ObjectSpec:
     split: str
     source: str
     mesh: trimesh.Trimesh
-    parts: list | None = None    # convex decomposition given with the object (GPNet's), else None
-    mass: float | None = None    # given with the object (GPNet's URDF), else from the volume
+    parts: list | None = None    # convex decomposition given with the object (its URDF's collision mesh), else None
+    mass: float | None = None    # given with the object (its URDF's), else from the volume
 
 
 # --------------------------------------------------------------------------- mesh repair
@@ -241,65 +257,208 @@ def _check_count(name: str, n) -> int:
     return int(n)
 
 
-def _gpnet_category(name: str) -> str:
-    """GPNet's synthetic shapes are named ``<category><NNN>`` (cylinder007); ShapeNetSem
-    ones are hashes."""
-    stem = name.rstrip("0123456789")
-    return stem if stem != name and stem.isalpha() else "shapenetsem"
+_HASH = re.compile(r"[0-9a-f]{16,}")      # a ShapeNetSem id (GPNet's file names)
+_NUMBERED = re.compile(r"([a-z][a-z_]*?)_?\d+")   # box007, cylinder019, bowl_003
+
+
+def category_from_name(name: str) -> str:
+    """The category an object's name implies, for data without an ``objects.csv``:
+    ``<category><NNN>`` / ``<category>_<NNN>`` (GPNet's box007 / cylinder019, l2g's
+    bowl_003) -> the category; a ShapeNetSem hash -> ``shapenetsem`` (GPNet ships no
+    category names for them, so its grouping allows nothing finer); else the name."""
+    if _HASH.fullmatch(name):
+        return "shapenetsem"
+    m = _NUMBERED.fullmatch(name)
+    return m.group(1) if m else name
+
+
+def _parts_mesh(parts) -> tuple[trimesh.Trimesh, str]:
+    """A watertight rendering mesh from convex parts: the union of their hulls (the
+    convex hull of all of them when the union fails), at most MAX_FACES faces."""
+    hulls = [trimesh.Trimesh(p).convex_hull for p in parts]
+    mesh = _unite(hulls)
+    note = f"union of {len(parts)} parts" if len(parts) > 1 else "hull of 1 part"
+    if mesh is None or not mesh.is_watertight:
+        mesh, note = _hull(trimesh.util.concatenate(hulls)), "convex hull of the parts"
+    if len(mesh.faces) > MAX_FACES:
+        mesh, note = make_solid(mesh)[0], note + ", simplified"
+    return mesh, note
+
+
+def _param_error(param: str, exc: ObjectLoadError) -> ObjectLoadError:
+    """``exc`` prefixed with the params.yaml key it came from (still one line)."""
+    return ObjectLoadError(f"prepare.{param}: {exc}")
+
+
+GPNET_EXPECTED = ("GPNet-simulator's gpnet_data/: urdf/<shape>.urdf, processed/<shape>.obj, "
+                  "train_set.csv and test_set.csv")
 
 
 def gpnet_objects(root, n_train: int, n_test: int) -> list[ObjectSpec]:
     """The first ``n_train`` / ``n_test`` shapes of GPNet-simulator's ``train_set.csv`` /
     ``test_set.csv`` under ``root`` (``urdf/<shape>.urdf`` + ``processed/<shape>.obj``),
-    each with its URDF's mass and its convex parts as given."""
+    each in its own frame (GPNet's meshes rest on z = 0), with its URDF's mass and its
+    convex parts as given; category :func:`category_from_name` (box, cylinder,
+    shapenetsem).  A split with fewer shapes gives them all; a missing folder, file or
+    split, or no shape at all, raises :class:`ObjectLoadError` (one line, the path)."""
     from l2g.data.layout import read_split
     root = pathlib.Path(root)
     if not root.is_dir():
         raise ObjectLoadError(f"prepare.objects: {root}: no such folder (expected 'procedural' "
-                              f"or GPNet-simulator's gpnet_data/)")
+                              f"or {GPNET_EXPECTED})")
+    for split in ("train", "test"):
+        csv = root / f"{split}_set.csv"
+        if not csv.is_file():
+            raise ObjectLoadError(f"prepare.objects: {csv}: no such split file (expected one shape "
+                                  f"name per line, as in {GPNET_EXPECTED})")
+    if not (root / "urdf").is_dir():
+        raise ObjectLoadError(f"prepare.objects: {root}: no urdf/ folder (expected {GPNET_EXPECTED})")
     specs = []
     for split, n in (("train", n_train), ("test", n_test)):
         csv = root / f"{split}_set.csv"
-        if not csv.is_file():
-            raise ObjectLoadError(f"prepare.objects: {csv}: no such split file")
-        names = read_split(csv)[:n]
-        for name in names:
+        names = read_split(csv)
+        if n and not names:
+            raise ObjectLoadError(f"prepare.objects: {csv}: lists no shape (expected one shape name per line)")
+        for name in names[:n]:
             urdf = root / "urdf" / f"{name}.urdf"
             if not urdf.is_file():
-                raise ObjectLoadError(f"prepare.objects: {urdf}: no such file (listed in {csv.name})")
-            parts = load_collision_parts(urdf)
-            hulls = [trimesh.Trimesh(p).convex_hull for p in parts]
-            mesh = _unite(hulls)
-            note = f"union of {len(parts)} parts"
-            if mesh is None or not mesh.is_watertight:
-                mesh, note = _hull(trimesh.util.concatenate(hulls)), "convex hull of the parts"
-            if len(mesh.faces) > MAX_FACES:
-                mesh, note = make_solid(mesh)[0], note + ", simplified"
-            specs.append(ObjectSpec(name, _gpnet_category(name), split,
+                raise ObjectLoadError(f"prepare.objects: {urdf}: no such file (shape {name!r} listed in "
+                                      f"{csv.name})")
+            try:
+                parts = load_collision_parts(urdf)
+                mass = object_mass(urdf)
+            except ObjectLoadError as exc:
+                raise _param_error("objects", exc) from None
+            mesh, note = _parts_mesh(parts)
+            specs.append(ObjectSpec(name, category_from_name(name), split,
                                     f"gpnet:{urdf.relative_to(root)} ({note})", mesh,
-                                    parts=parts, mass=object_mass(urdf)))
+                                    parts=parts, mass=mass))
     return specs
 
 
+def _snake(name: str) -> str:
+    """YcbMasterChefCan -> ycb_master_chef_can; anything not alphanumeric -> _."""
+    name = re.sub(r"(?<=[a-z0-9])(?=[A-Z])", "_", name).lower()
+    return "".join(ch if ch.isalnum() else "_" for ch in name)
+
+
+def _urdf_object(urdf: pathlib.Path, where: pathlib.Path) -> tuple[trimesh.Trimesh, list | None, float | None, str]:
+    """(mesh, parts, mass, note) of a URDF object (e.g. pybullet-object-models' YCB
+    ``model.urdf``) at its real size: the URDF's own scale and visual / collision
+    origins, no rescaling; its mass; its collision mesh's convex parts (None without
+    a collision mesh: V-HACD later).  The mesh (rendering and annotation) is the
+    visual mesh made solid when all its files exist, else the union of the parts.
+
+    Turned to its most probable stable pose (``trimesh.poses.compute_stable_poses``,
+    deterministic) on the collision parts' hull with the mesh's centre of mass, both as
+    the simulator has them, so that the object does not tip when simulated; then
+    moved so that the parts (what touches the simulated table) rest on z = 0, centred
+    in x and y.  The visual mesh keeps its place relative to the parts (V-HACD's
+    parts differ from it by a few millimetres)."""
+    rel = urdf.relative_to(where)
+    visual = urdf_meshes(urdf, "visual")
+    collision = urdf_meshes(urdf, "collision")
+    if not visual and not collision:
+        raise ObjectLoadError(f"{urdf}: URDF has no mesh in its first link")
+    parts = load_collision_parts(urdf, visual_fallback=False) if collision else None
+    missing = [f for f, _ in visual if not f.is_file()]
+    mesh = None
+    if visual and not missing:
+        meshes = []
+        for f, tf in visual:
+            m = load_object(f)
+            m.apply_transform(tf)
+            meshes.append(m)
+        raw = trimesh.util.concatenate(meshes) if len(meshes) > 1 else meshes[0]
+        if raw.volume < 0:
+            raw.invert()
+        mesh, how = make_solid(raw, "auto")
+        files = ", ".join(sorted({f.name for f, _ in visual}))
+        note = f"visual mesh {files}: {how}"
+        if how.startswith("convex hull") and parts:   # not solid: the parts keep the concavities
+            mesh = None
+            note = f"visual mesh {files} is not solid"
+    if mesh is None:
+        if not parts:
+            raise ObjectLoadError(f"{urdf}: visual mesh {missing[0].name} not found and no collision mesh")
+        mesh, how = _parts_mesh(parts)
+        reason = note if visual and not missing else (
+            f"visual mesh {missing[0].name} not found" if missing else "no visual mesh")
+        note = f"{reason}: mesh from the collision parts ({how})"
+    support = trimesh.convex.convex_hull(np.vstack(parts)) if parts else mesh
+    transforms, probs = trimesh.poses.compute_stable_poses(support, center_mass=mesh.center_mass)
+    pose = transforms[int(np.argmax(probs))]
+    mesh.apply_transform(pose)
+    if parts:
+        parts = [trimesh.transform_points(p, pose) for p in parts]
+        lo, hi = np.vstack(parts).min(axis=0), np.vstack(parts).max(axis=0)
+        shift = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
+        parts = [p + shift for p in parts]
+        mesh.apply_translation(shift)
+    else:
+        rest_on_table(mesh)
+    mass = object_mass(urdf)
+    note += (f"; simulated as its {len(parts)} collision part{'s' if len(parts) > 1 else ''}" if parts
+             else "; no collision mesh") + (
+        "; URDF mass" if mass is not None else "") + "; most probable stable pose"
+    return mesh, parts, mass, f"urdf:{rel} ({note})"
+
+
+def _model_folders(folder: pathlib.Path) -> dict[str, pathlib.Path]:
+    """pybullet-object-models' layout: ``<Name>/model.urdf`` per object (hidden and
+    ``_``-prefixed folders such as __pycache__ skipped).  {} when no subfolder has a
+    model.urdf; a subfolder without one raises :class:`ObjectLoadError`."""
+    subs = sorted(d for d in folder.iterdir() if d.is_dir() and not d.name.startswith((".", "_")))
+    with_model = [d for d in subs if (d / "model.urdf").is_file()]
+    if not with_model:
+        return {}
+    lacking = [d for d in subs if d not in with_model]
+    if lacking:
+        raise ObjectLoadError(f"prepare.shift_objects: {lacking[0]}: no model.urdf (expected one per "
+                              f"subfolder, as in pybullet-object-models' ycb_objects/)")
+    return {d.name: d / "model.urdf" for d in with_model}
+
+
+SHIFT_EXPECTED = ("mesh / URDF files, or subfolders each with a model.urdf "
+                  "(pybullet-object-models' ycb_objects/)")
+
+
 def folder_objects(folder, n: int, split: str = "shift") -> list[ObjectSpec]:
-    """The first ``n`` objects (sorted by file stem) of a folder of meshes / URDFs
-    (metres), made solid, on their most probable stable pose, at rest; names
-    ``<split>_<stem>``, category = the stem."""
+    """The first ``n`` objects (sorted by name) of a folder (metres, real size: never
+    rescaled), named ``<split>_<name>``, category ``<name>``:
+
+    - a folder of object files (:func:`l2g.objects.load_object_folder`; name = the
+      file stem): a mesh is made solid, turned to its most probable stable pose and
+      put at rest; a URDF keeps its mass and collision parts (:func:`_urdf_object`);
+    - else pybullet-object-models' layout, ``<Name>/model.urdf`` per object (its
+      ``ycb_objects/``; name = the folder's in snake case, ``YcbBanana`` ->
+      ``ycb_banana``), each as :func:`_urdf_object`.
+
+    A missing folder, a subfolder without model.urdf, or no object at all raises
+    :class:`ObjectLoadError` (one line, the path)."""
     folder = pathlib.Path(folder)
     if not folder.is_dir():
         raise ObjectLoadError(f"prepare.shift_objects: {folder}: no such folder (expected "
-                              f"'procedural' or a folder of meshes)")
+                              f"'procedural' or a folder of {SHIFT_EXPECTED})")
     files = load_object_folder(folder)
-    if not files and n:
-        raise ObjectLoadError(f"prepare.shift_objects: {folder}: no .urdf/.obj/.stl/.ply file")
+    # object files at the top level win; subfolders are only looked at without them
+    entries = files or {_snake(name): urdf for name, urdf in _model_folders(folder).items()}
+    if not entries and n:
+        raise ObjectLoadError(f"prepare.shift_objects: {folder}: no object (expected {SHIFT_EXPECTED})")
     specs = []
-    for stem, path in list(files.items())[:n]:
-        mesh, note = make_solid(load_object(path), "auto")
-        transforms, probs = trimesh.poses.compute_stable_poses(mesh)
-        mesh.apply_transform(transforms[int(np.argmax(probs))])
+    for stem, path in sorted(entries.items())[:n]:
         cat = "".join(ch if ch.isalnum() else "_" for ch in stem)
-        specs.append(ObjectSpec(f"{split}_{cat}", cat, split, f"folder:{path.name} ({note})",
-                                rest_on_table(mesh)))
+        try:
+            if path.suffix.lower() == ".urdf":
+                mesh, parts, mass, source = _urdf_object(path, folder)
+            else:
+                mesh, note = make_solid(load_object(path), "auto")
+                transforms, probs = trimesh.poses.compute_stable_poses(mesh)
+                mesh.apply_transform(transforms[int(np.argmax(probs))])
+                mesh, parts, mass, source = rest_on_table(mesh), None, None, f"folder:{path.name} ({note})"
+        except ObjectLoadError as exc:
+            raise _param_error("shift_objects", exc) from None
+        specs.append(ObjectSpec(f"{split}_{cat}", cat, split, source, mesh, parts=parts, mass=mass))
     return specs
 
 
@@ -309,7 +468,9 @@ def benchmark_objects(seed: int, n_train: int = 195, n_test: int = 30, n_shift: 
     and ``n_shift`` domain-shift objects.  ``objects`` "procedural" (names
     ``<category>_<NNN>``, numbered through train then test) or a GPNet-simulator
     ``gpnet_data/`` folder (:func:`gpnet_objects`); ``shift_objects`` "procedural"
-    (names ``shift_<category>_<NNN>``) or a folder of meshes (:func:`folder_objects`)."""
+    (names ``shift_<category>_<NNN>``) or a folder of meshes / URDFs or of
+    ``<Name>/model.urdf`` subfolders such as pybullet-object-models' ``ycb_objects/``
+    (:func:`folder_objects`)."""
     seed = _check_count("seed", seed)
     n_train, n_test, n_shift = (_check_count(k, v) for k, v in
                                 (("n_train", n_train), ("n_test", n_test), ("n_shift", n_shift)))
@@ -347,6 +508,9 @@ def benchmark_objects(seed: int, n_train: int = 195, n_test: int = 30, n_shift: 
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ValueError(f"object name {dup[0]!r} appears twice among the benchmark objects")
+    blank = [s.name for s in specs + shift if not s.category]
+    if blank:  # per-category tables must never show an empty category
+        raise ValueError(f"object {blank[0]!r} has no category")
     return specs + shift
 
 

@@ -7,7 +7,9 @@ elements), each with its ``scale`` and ``<origin xyz rpy>``, file names relative
 the URDF, combined into one :class:`trimesh.Trimesh` in the link frame;
 :func:`load_collision_parts` takes the ``<collision>`` meshes (else the visual ones)
 and returns their convex parts: the ``o`` groups of an OBJ (GPNet's
-``processed/*.obj``, l2g's ``<name>_vhacd.obj``), one part per other file.  Units
+``processed/*.obj``, l2g's ``<name>_vhacd.obj``), one part per other file;
+:func:`urdf_meshes` lists one kind's mesh files and transforms without loading them
+(pybullet-object-models' URDFs name visual meshes that a copy may lack).  Units
 are whatever the files say (l2g's own objects are in metres).
 
 Every problem raises :class:`ObjectLoadError` (a ``ValueError``) with one line that
@@ -86,16 +88,26 @@ def _first_link(path: pathlib.Path) -> ET.Element:
     return link
 
 
+def urdf_meshes(path, kind: str) -> list[tuple[pathlib.Path, np.ndarray]]:
+    """[(mesh file, 4x4 transform incl. scale)] of the first link's ``kind`` elements
+    ("visual" or "collision") that have a mesh; [] when none has.  The files need not
+    exist (callers decide what a missing one means)."""
+    path = _existing(path)
+    elements = [e for e in _first_link(path).findall(kind) if e.find("geometry/mesh") is not None]
+    return _mesh_transforms(path, elements)
+
+
 def _urdf_meshes(path: pathlib.Path, prefer: str):
-    """[(mesh file, 4x4 transform incl. scale)] of the first link's ``prefer`` elements
-    ("visual" or "collision"), or of the other kind when none of those has a mesh."""
-    link = _first_link(path)
+    """:func:`urdf_meshes` of ``prefer`` ("visual" or "collision"), or of the other kind
+    when none of those has a mesh."""
     other = "collision" if prefer == "visual" else "visual"
-    elements = [e for e in link.findall(prefer) if e.find("geometry/mesh") is not None]
-    if not elements:
-        elements = [e for e in link.findall(other) if e.find("geometry/mesh") is not None]
-    if not elements:
+    out = urdf_meshes(path, prefer) or urdf_meshes(path, other)
+    if not out:
         raise ObjectLoadError(f"{path}: URDF has no mesh in its first link")
+    return out
+
+
+def _mesh_transforms(path: pathlib.Path, elements) -> list[tuple[pathlib.Path, np.ndarray]]:
     out = []
     for el in elements:
         mesh_el = el.find("geometry/mesh")
@@ -103,10 +115,15 @@ def _urdf_meshes(path: pathlib.Path, prefer: str):
         if not filename:
             raise ObjectLoadError(f"{path}: <mesh> without a filename")
         filename = filename.removeprefix("file://")
-        scale = _floats(mesh_el.get("scale"), 3, 1.0)
         origin = el.find("origin")
-        xyz = _floats(origin.get("xyz") if origin is not None else None, 3, 0.0)
-        rpy = _floats(origin.get("rpy") if origin is not None else None, 3, 0.0)
+        try:
+            scale = _floats(mesh_el.get("scale"), 3, 1.0)
+            xyz = _floats(origin.get("xyz") if origin is not None else None, 3, 0.0)
+            rpy = _floats(origin.get("rpy") if origin is not None else None, 3, 0.0)
+        except ValueError:
+            raise ObjectLoadError(f"{path}: <{el.tag}> of {filename} has a malformed scale or origin") from None
+        if scale.shape != (3,) or xyz.shape != (3,) or rpy.shape != (3,):
+            raise ObjectLoadError(f"{path}: <{el.tag}> of {filename}: scale, xyz and rpy need 1 or 3 numbers")
         # URDF: p_link = T(xyz) Rz(yaw) Ry(pitch) Rx(roll) diag(scale) p_mesh
         tf = trimesh.transformations.euler_matrix(*rpy, axes="sxyz")
         tf[:3, 3] = xyz
@@ -169,13 +186,14 @@ def read_obj_parts(path) -> list[np.ndarray]:
     return parts
 
 
-def load_collision_parts(path) -> list[np.ndarray]:
+def load_collision_parts(path, visual_fallback: bool = True) -> list[np.ndarray]:
     """Convex parts (vertex arrays, object frame) that the simulator builds the object
     from: the ``o`` groups of the URDF's collision OBJ (or of an OBJ given directly);
-    an .stl / .ply file is one part (its convex hull)."""
+    an .stl / .ply file is one part (its convex hull).  A URDF without a collision mesh
+    gives its visual meshes' parts, or [] with ``visual_fallback=False``."""
     path = _existing(path)
     if path.suffix.lower() == ".urdf":
-        files = _urdf_meshes(path, "collision")
+        files = _urdf_meshes(path, "collision") if visual_fallback else urdf_meshes(path, "collision")
     else:
         files = [(path, np.eye(4))]
     parts = []
