@@ -110,9 +110,17 @@ def write_pretraining_shapes(path: str | Path, root: str | Path, n_extra: int, s
 
 def data_summary(objects: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(per category x split counts and positive rates, status histogram per split; its
-    columns are the simulator's status names, e.g. ``success``, ``collide_object``)."""
-    per_cat = objects.groupby(["split", "category"]).agg(
+    columns are the simulator's status names, e.g. ``success``, ``collide_object``).
+
+    Only the (split, category) pairs that have objects are listed (GPNet's objects have
+    3 categories, not the procedural 8; ``observed=True`` also for a categorical
+    column), and an object without a category is counted under ``(no category)``
+    rather than dropped."""
+    category = objects["category"].astype("string").fillna("").str.strip()
+    objects = objects.assign(category=category.mask(category == "", "(no category)").astype(str))
+    per_cat = objects.groupby(["split", "category"], observed=True, sort=True).agg(
         objects=("name", "count"), candidates=("candidates", "sum"), positives=("positives", "sum"))
+    per_cat = per_cat[per_cat["objects"] > 0]
     per_cat["positive_rate"] = per_cat["positives"] / per_cat["candidates"].clip(lower=1)
     status_cols = [c for c in objects.columns if c.startswith("status_")]
     hist = objects.groupby("split")[status_cols].sum()
