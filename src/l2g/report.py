@@ -748,9 +748,10 @@ def figure_5_1(params, study, runs=HEADLINE, out_dir: str | Path | None = None):
     out_dir = Path(out_dir) if out_dir is not None else study.figures
     out_dir.mkdir(parents=True, exist_ok=True)
     # One test object per category first, so the figure shows the variety of the set.
+    from l2g.objects.catalog import category_from_name
     by_category = {}
     for shape in data.test_shapes:
-        by_category.setdefault(shape.rsplit("_", 1)[0], shape)
+        by_category.setdefault(category_from_name(shape), shape)
     shapes = list(dict.fromkeys([*by_category.values(), *data.test_shapes]))[: params.evaluate.figure_objects]
     pngs = {}
     for run in runs:
