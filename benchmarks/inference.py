@@ -42,7 +42,7 @@ def main() -> None:
               for s in data.test_shapes for v in range(min(args.views, data.num_views(s)))]
     rows = []
     for run in args.runs.split(","):
-        path = Path("models") / f"{run}.pt"
+        path = Path("models") / "procedural" / f"{run}_seed0.pt"
         if path.is_file():
             model, _ = load_model(path)
             source = "trained"

@@ -44,6 +44,11 @@ demo       ``predict`` on a shipped example cloud, no `dvc repro` needed::
     writes DIR/grasps.npz and DIR/grasps.html (default DIR: demo/) for examples/mug.npy
     and prints the paths, the number of grasps and the time taken.
 
+gpnet-splits  write GPNet's train / test split files into a GPNet-simulator ``gpnet_data/``
+    folder (the ``gpnet`` benchmark reads them; :mod:`l2g.objects.splits`)::
+
+    python -m l2g gpnet-splits DIR [--overwrite]
+
 Bad input (a missing file or key, wrong shapes, NaN, non-unit quaternions, unknown
 shape names, an object that does not load) prints one line ``error: ...`` on stderr
 and exits with status 2.
@@ -156,12 +161,30 @@ def _run_simulate(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- gpnet-splits
+def _add_gpnet_splits(sub) -> None:
+    p = sub.add_parser("gpnet-splits", help="write GPNet's train/test split files into a gpnet_data/ folder",
+                       description="Write train_set.csv (196 objects) and test_set.csv (GPNet's 30 test "
+                                   "objects) into GPNet-simulator's gpnet_data/ folder.")
+    p.add_argument("folder", type=pathlib.Path, help="GPNet-simulator's gpnet_data/ (with urdf/)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing split files")
+    p.set_defaults(func=_run_gpnet_splits)
+
+
+def _run_gpnet_splits(args) -> int:
+    from l2g.objects.splits import write_gpnet_splits
+    n_train, n_test = write_gpnet_splits(args.folder, overwrite=args.overwrite)
+    print(f"{args.folder}: train_set.csv ({n_train} objects), test_set.csv ({n_test} objects)")
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="l2g", description="Learning2Grasp reproduction tools.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     _add_simulate(sub)
+    _add_gpnet_splits(sub)
     from l2g.inference import add_demo_parser, add_predict_parser
     add_predict_parser(sub)
     add_demo_parser(sub)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -149,7 +150,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     t0 = time.perf_counter()
     try:
-        executed = run_notebook(args.notebook, args.name, dict(args.parameter), out_dir=args.out)
+        # "-p seed 0" is the integer 0 (papermill passes the values as given).
+        parameters = {k: int(v) if re.fullmatch(r"-?\d+", v) else v for k, v in args.parameter}
+        executed = run_notebook(args.notebook, args.name, parameters, out_dir=args.out)
     except Exception as exc:  # papermill raises PapermillExecutionError with the cell's traceback
         print(f"error: notebook {args.notebook} failed: {str(exc).strip().splitlines()[-1] if str(exc).strip() else exc}",
               file=sys.stderr)
