@@ -440,3 +440,25 @@ def test_object_outcomes_on_a_hand_built_case():
 
     with pytest.raises(ValueError, match="unknown simulator status codes \\[4\\]"):
         R.object_outcomes({**pred, "status": np.array([0, 2, 4, 1], np.int8)}, annotated.__getitem__)
+
+
+def test_objects_without_positives_are_named_with_what_their_candidates_did():
+    """A shift object whose 10 candidates all fall is named (mutation: listing training
+    objects, or the commonest verdict counted over the wrong columns)."""
+    cols = dict(extent_x=0.1, extent_y=0.2, extent_z=0.05, volume=1e-4, status_1=0, status_2=2, status_3=0,
+                status_6=0)
+    objects = pd.DataFrame([
+        {"name": "heavy", "category": "ycb_drill", "split": "shift", "mass": 0.895, "candidates": 10,
+         "positives": 0, "status_0": 0, **cols, "status_5": 8},
+        {"name": "fine", "category": "box", "split": "test", "mass": 0.1, "candidates": 10, "positives": 3,
+         "status_0": 3, **cols, "status_5": 5},
+        {"name": "train_only", "category": "box", "split": "train", "mass": 0.1, "candidates": 10, "positives": 0,
+         "status_0": 0, **cols, "status_5": 8}])
+    none = R.objects_without_positives(objects)
+    assert list(none["object"]) == ["heavy"]
+    row = none.iloc[0]
+    assert row["commonest_verdict"] == "fallen" and row["share"] == pytest.approx(0.8)
+    assert row["largest_side_mm"] == pytest.approx(200) and row["mass_g"] == pytest.approx(895)
+    md = R.objects_without_positives_markdown(none)
+    assert "| heavy | shift | ycb_drill | 200 | 895.0 | 10 | fallen (80.0) |" in md
+    assert "None" in R.objects_without_positives_markdown(none.iloc[:0])

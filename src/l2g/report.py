@@ -336,6 +336,38 @@ def empty_view_table(per_view: dict[tuple[str, str], pd.DataFrame]) -> pd.DataFr
     return pd.DataFrame(rows)
 
 
+def objects_without_positives(objects: pd.DataFrame) -> pd.DataFrame:
+    """Test and shift objects whose ground truth holds no successful grasp (their rule-based
+    success and coverage are NaN, simulation success is still scored), each with its size,
+    mass and what its simulated candidates did instead (the commonest verdict).
+    ``objects``: the prepare stage's ``data/objects.csv``."""
+    none = objects[(objects["positives"] == 0) & objects["split"].isin(["test", "shift"])]
+    rows = []
+    for r in none.itertuples():
+        counts = {Status(int(c.removeprefix("status_"))).name.lower().replace("_", " "): getattr(r, c)
+                  for c in objects.columns if c.startswith("status_")}
+        worst = max(counts, key=counts.get) if r.candidates else "no candidate"
+        rows.append({"object": r.name, "split": r.split, "category": r.category,
+                     "largest_side_mm": 1000 * max(r.extent_x, r.extent_y, r.extent_z),
+                     "mass_g": 1000 * r.mass, "candidates": int(r.candidates),
+                     "commonest_verdict": worst,
+                     "share": counts[worst] / r.candidates if r.candidates else np.nan})
+    return pd.DataFrame(rows, columns=["object", "split", "category", "largest_side_mm", "mass_g", "candidates",
+                                       "commonest_verdict", "share"])
+
+
+def objects_without_positives_markdown(none: pd.DataFrame) -> str:
+    head = ("### Objects without a successful grasp in the ground truth\n\nTheir rule-based success and coverage "
+            "are undefined (left out of those averages); their predicted grasps are still simulated.\n\n")
+    if none.empty:
+        return head + "None: every test and shift object has annotated successful grasps.\n"
+    return head + markdown_table(
+        ["object", "split", "category", "largest side (mm)", "mass (g)", "simulated candidates",
+         "commonest verdict instead (%)"],
+        [[r.object, r.split, r.category, f"{r.largest_side_mm:.0f}", f"{r.mass_g:.1f}", r.candidates,
+          f"{r.commonest_verdict} ({pct(r.share)})"] for r in none.itertuples()])
+
+
 def _summaries_of(rows: pd.DataFrame, skip_empty: bool) -> pd.DataFrame:
     v = rows[rows["n_grasps"] > 0] if skip_empty else rows
     return summarize(v, columns=[*TOPS, *COUNT_COLUMNS])
@@ -517,6 +549,8 @@ def build_report(params, study, out_dir: str | Path | None = None) -> dict:
     count_fair = count_fair_table(protocol_rows)
     protocols = protocol_table(protocol_rows)
     empty = empty_view_table({(runs.name(r), s): per_view[(r, s)] for r, s in keys})
+    objects_csv = study.data_reports / "objects.csv"
+    no_positives = objects_without_positives(pd.read_csv(objects_csv)) if objects_csv.is_file() else None
     timing_per_object = _read(study.timing_per_object)
     claims = build_claims(params, runs, per_view, timing_per_object, thesis)
     claims_df = C.claims_table(claims)
@@ -573,6 +607,7 @@ def build_report(params, study, out_dir: str | Path | None = None) -> dict:
         f"### {tables['empty_views'][0]}\n\nLeft out of the headline averages (GPNet's protocol).\n\n" + markdown_table(
             ["run", "split", "views", "empty views", "empty rate (%)"],
             [[r.run, r.split, r.views, r.empty_views, pct(r.empty_rate)] for r in empty.itertuples()]),
+        *([objects_without_positives_markdown(no_positives)] if no_positives is not None else []),
         claims_markdown(claims, len(seeds)),
     ]
     out_dir = Path(out_dir) if out_dir is not None else study.reports
