@@ -97,6 +97,30 @@ def test_release_is_the_same_model_smaller_and_byte_deterministic(tmp_path, clou
         assert all(i.compress_type == zipfile.ZIP_DEFLATED for i in z.infolist())
 
 
+def test_a_half_release_holds_the_float16_rounding_and_loads_as_float32(tmp_path, cloud):
+    """--half: every floating weight is its float16 rounding (mutation: a weight left in
+    float32, or rounded otherwise, fails the check), half the size, loaded as float32."""
+    model, save = tiny("gpnet")
+    save(model, tmp_path / "run.pt", extra=trained_extra(model, seconds=1.0))
+    full = release.release_checkpoint(tmp_path / "run.pt", tmp_path / "full" / "run.pt")
+    half = release.release_checkpoint(tmp_path / "run.pt", tmp_path / "half" / "run.pt", half=True)
+    assert release.check_release(tmp_path / "run.pt", half) == []
+    assert half.stat().st_size < 0.6 * full.stat().st_size
+    src, rel = ckpt.read(tmp_path / "run.pt")["state_dict"], ckpt.read(half)
+    assert rel["extra"]["weights"] == "float16"
+    for key, value in src.items():
+        want = value.half() if value.is_floating_point() else value
+        assert rel["state_dict"][key].dtype == want.dtype and torch.equal(rel["state_dict"][key], want), key
+    loaded, _ = load_model(half)
+    assert all(p.dtype == torch.float32 for p in loaded.parameters())
+    assert len(predictions(half, cloud)["scores"]) >= 0
+    payload = ckpt.read(half)               # one weight not rounded: found
+    key = next(k for k, v in src.items() if v.is_floating_point() and v.numel() > 1)
+    payload["state_dict"][key] = src[key].clone()
+    torch.save(payload, tmp_path / "bad.pt")
+    assert any(key in p for p in release.check_release(tmp_path / "run.pt", tmp_path / "bad.pt"))
+
+
 def test_check_release_names_what_differs_and_the_command_line(tmp_path, capsys):
     model, save = tiny("l2g")
     save(model, tmp_path / "run.pt", extra=trained_extra(model, seconds=1.0))

@@ -20,6 +20,12 @@ the ``release@<run>`` stages copy a benchmark's L2G-DeCo model (its first seed's
   bytes on every run even when their weights are equal).  Deflating is lossless; it
   saves the weights that ``flush_tiny_`` set to zero.
 
+``--half`` stores the floating-point weights in float16 (half the size; loading casts them
+back to float32): for a model over the 30 MB a git-tracked file may have, shipped only
+where its Table 5.1 is shown unchanged (``benchmarks/half_precision.py``).
+``extra["weights"]`` then says ``float16``, and :func:`check_release` compares each
+weight with its float16 rounding.
+
 ``check_release(src, dst)`` lists every difference between a release and its source
 (an empty list: the same model).  The ``release@<run>`` stages' ``dvc.lock`` entries tie
 the shipped files to the trained ones (``tests/test_release.py`` checks them)::
@@ -46,12 +52,20 @@ DROPPED_EXTRA = ("history", "optimizer", "scheduler", "rng_state")
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 
-def release_payload(payload: dict, source_name: str) -> dict:
-    """The payload a release holds: ``payload`` less the training state of its ``extra``."""
+def _half(t: torch.Tensor) -> torch.Tensor:
+    return t.half() if t.is_floating_point() else t
+
+
+def release_payload(payload: dict, source_name: str, half: bool = False) -> dict:
+    """The payload a release holds: ``payload`` less the training state of its ``extra``
+    (``half``: floating-point weights in float16)."""
     extra = {k: v for k, v in dict(payload.get("extra") or {}).items() if k not in DROPPED_EXTRA}
     extra["released_from"] = str(source_name)
+    if half:
+        extra["weights"] = "float16"
     out = {k: v for k, v in payload.items() if k != "extra"}
-    out["state_dict"] = {k: v.detach().cpu().contiguous() for k, v in payload["state_dict"].items()}
+    out["state_dict"] = {k: (_half(v) if half else v).detach().cpu().contiguous()
+                         for k, v in payload["state_dict"].items()}
     out["extra"] = extra
     return out
 
@@ -69,20 +83,20 @@ def _deterministic_zip(raw: bytes) -> bytes:
     return out.getvalue()
 
 
-def release_bytes(src: str | os.PathLike) -> bytes:
+def release_bytes(src: str | os.PathLike, half: bool = False) -> bytes:
     """The bytes :func:`release_checkpoint` writes for the checkpoint ``src``."""
     src = Path(src)
     payload = ckpt.read(src)
     if "state_dict" not in payload:
         raise ValueError(f"{src}: checkpoint without state_dict")
     buffer = io.BytesIO()   # a file-less save: torch names the archive "archive"
-    torch.save(release_payload(payload, src.name), buffer)
+    torch.save(release_payload(payload, src.name, half), buffer)
     return _deterministic_zip(buffer.getvalue())
 
 
-def release_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
+def release_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, half: bool = False) -> Path:
     """Write the release of checkpoint ``src`` to ``dst`` (atomically); returns ``dst``."""
-    data = release_bytes(src)
+    data = release_bytes(src, half)
     dst = Path(dst)
     dst.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=dst.name + ".", suffix=".tmp", dir=dst.parent)
@@ -110,9 +124,11 @@ def check_release(src: str | os.PathLike, dst: str | os.PathLike) -> list[str]:
     """Differences between the release ``dst`` and the checkpoint ``src`` ([] : the same model).
 
     Compared: ``kind``, ``version``, ``config``, every tensor of ``state_dict`` (dtype,
-    shape and bits) and every ``extra`` entry a release keeps.
+    shape and bits; of the float16 rounding for a ``--half`` release) and every ``extra``
+    entry a release keeps.
     """
     a, b = ckpt.read(src), ckpt.read(dst)
+    half = dict(b.get("extra") or {}).get("weights") == "float16"
     problems = []
     for key in ("kind", "version", "config"):
         if a.get(key) != b.get(key):
@@ -122,10 +138,10 @@ def check_release(src: str | os.PathLike, dst: str | os.PathLike) -> list[str]:
         missing, added = sorted(set(sa) - set(sb)), sorted(set(sb) - set(sa))
         problems.append(f"state_dict keys differ: {len(missing)} missing (e.g. {missing[:1]}), "
                         f"{len(added)} extra (e.g. {added[:1]})")
-    changed = [k for k in sorted(set(sa) & set(sb)) if not _same_tensor(sa[k], sb[k])]
+    changed = [k for k in sorted(set(sa) & set(sb)) if not _same_tensor(_half(sa[k]) if half else sa[k], sb[k])]
     if changed:
         problems.append(f"{len(changed)} of {len(sa)} weight tensors differ (first: {changed[0]})")
-    want = release_payload(a, Path(src).name)["extra"]
+    want = release_payload(a, Path(src).name, half)["extra"]
     want.pop("released_from")
     got = {k: v for k, v in dict(b.get("extra") or {}).items() if k != "released_from"}
     if want != got:
@@ -140,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="checkpoints to release (or, with --check, SOURCE RELEASE)")
     parser.add_argument("--out", type=Path, default=Path("release"), help="folder of the releases (default release/)")
     parser.add_argument("--name", help="the release's file name without .pt (one checkpoint; default: its own name)")
+    parser.add_argument("--half", action="store_true", help="float16 weights (see the module's docstring)")
     parser.add_argument("--check", action="store_true", help="compare SOURCE and RELEASE instead of writing")
     args = parser.parse_args(argv)
     try:
@@ -155,13 +172,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.name and len(args.checkpoints) != 1:
             parser.error("--name takes one checkpoint")
         for src in args.checkpoints:
-            dst = release_checkpoint(src, args.out / (f"{args.name}.pt" if args.name else src.name))
+            dst = release_checkpoint(src, args.out / (f"{args.name}.pt" if args.name else src.name), args.half)
             problems = check_release(src, dst)
             if problems:
                 raise ValueError(f"{dst} does not reproduce {src}: {problems[0]}")
             n = sum(t.numel() for t in ckpt.read(dst)["state_dict"].values())
+            how = "rounded to float16" if args.half else "bit for bit"
             print(f"{src} ({src.stat().st_size / 1e6:.1f} MB) -> {dst} ({dst.stat().st_size / 1e6:.1f} MB, "
-                  f"{n:,} weights bit for bit)")
+                  f"{n:,} weights {how})")
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
