@@ -174,10 +174,10 @@ def test_default_model_is_the_trained_one_else_the_shipped_one_else_an_error_nam
     message = str(err.value)
     assert "dvc repro train_l2g@l2g_deco-0" in message and "release/procedural/l2g_deco.pt" in message
     assert "dvc pull" not in message and "\n" not in message
-    shipped.parent.mkdir()
+    shipped.parent.mkdir(parents=True)
     shipped.write_bytes(b"x")
     assert inference.default_model() == shipped
-    trained.parent.mkdir()
+    trained.parent.mkdir(parents=True)
     trained.write_bytes(b"x")
     assert inference.default_model() == trained
 
