@@ -269,20 +269,25 @@ stages:
 
   release:
     # The shipped copies of the two headline models, git-tracked (cache: false): what a
-    # fresh clone's `l2g predict` and `l2g demo` run with no `dvc repro`.  Every weight
-    # bit for bit, the training history left out, byte-deterministic (src/l2g/release.py);
-    # tests/test_release.py checks the files against these stages' dvc.lock entries.
-    # Only L2G-DeCo (21.5 MB): GPNet-PointNet++'s 32 MB stays a DVC output (models/).
-    # The first seed's model, per benchmark: release/<benchmark>/<run>.pt.
-    foreach: [l2g_deco]
+    # fresh clone's `l2g predict` and `l2g demo` run with no `dvc repro`, the first seed's
+    # model of each: release/<benchmark>/<run>.pt.  L2G-DeCo every weight bit for bit;
+    # GPNet-PointNet++ (35 MB as float32, over the 30 MB a tracked file may have) in
+    # float16, its Table 5.1 measured by benchmarks/half_precision.py (release/README.md).
+    # Byte-deterministic (src/l2g/release.py); tests/test_release.py checks the files
+    # against these stages' dvc.lock entries.
+    foreach:
+      l2g_deco: {flags: ""}
+      gpnet_pointnet2: {flags: "--half"}
     do:
-      cmd: python -m l2g.release models/${benchmark}/${item}_seed${seeds[0]}.pt --out release/${benchmark} --name ${item}
+      cmd: >-
+        python -m l2g.release models/${benchmark}/${key}_seed${seeds[0]}.pt --out release/${benchmark}
+        --name ${key} ${item.flags}
       deps:
         - src/l2g/release.py
         - src/l2g/models/checkpoint.py
-        - models/${benchmark}/${item}_seed${seeds[0]}.pt
+        - models/${benchmark}/${key}_seed${seeds[0]}.pt
       outs:
-        - release/${benchmark}/${item}.pt:
+        - release/${benchmark}/${key}.pt:
             cache: false
 
   report:

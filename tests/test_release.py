@@ -20,8 +20,8 @@ from l2g.train import load_model
 
 REPO = Path(__file__).resolve().parents[1]
 #: trained model -> (shipped copy, training stage, release stage), per benchmark
-RELEASED = {f"models/{b}/l2g_deco_seed0.pt": (f"release/{b}/l2g_deco.pt", "train_l2g@l2g_deco-0", "release@l2g_deco")
-            for b in ("procedural", "gpnet")}
+RELEASED = {f"models/{b}/{run}_seed0.pt": (f"release/{b}/{run}.pt", f"train_{method}@{run}-0", f"release@{run}")
+            for b in ("procedural", "gpnet") for method, run in (("l2g", "l2g_deco"), ("gpnet", "gpnet_pointnet2"))}
 
 
 def md5(path) -> str:

@@ -35,7 +35,7 @@ predict    grasps for a point cloud with a trained model (L2G or GPNet)::
     ``quaternions`` (w x y z), ``widths``, ``contacts`` (N, 2, 3), ``scores``, sorted by
     score, in the input's frame: usable as IN.npz of ``simulate``.  Without ``--model``:
     models/procedural/l2g_deco_seed0.pt when `dvc repro` has trained it, else release/procedural/l2g_deco.pt, the
-    git-tracked copy (the ``release@l2g_deco`` stage; GPNet's model stays in models/).
+    git-tracked copy (the ``release@l2g_deco`` stage; GPNet-PointNet++: release/procedural/gpnet_pointnet2.pt).
 
 demo       ``predict`` on a shipped example cloud, no `dvc repro` needed::
 

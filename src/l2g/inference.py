@@ -250,7 +250,7 @@ warnings go to stderr and the grasps are still computed; errors are one line, ex
 The grasps are in the cloud's frame (valid input to `l2g simulate`).
 
 default model: models/procedural/l2g_deco_seed0.pt when `dvc repro` has trained it, else release/procedural/l2g_deco.pt
-(shipped with git); GPNet-PointNet++'s is models/procedural/gpnet_pointnet2_seed0.pt after `dvc repro`.
+(shipped with git); GPNet-PointNet++'s: release/procedural/gpnet_pointnet2.pt (float16).
 """
 
 
