@@ -164,11 +164,6 @@ def _seed_means(values: np.ndarray, objects: np.ndarray, seeds: np.ndarray) -> n
     return _nanmean_last(np.take_along_axis(per_seed.T, seeds, axis=1))
 
 
-def _nanmean(v: np.ndarray) -> float:
-    """Mean with NaN left out; NaN (no warning) when nothing is left (report.py's object_interval uses it)."""
-    return float(_means(np.asarray(v, float), np.arange(len(v))[None])[0]) if len(v) else np.nan
-
-
 def _aligned(*tables: pd.Series | pd.DataFrame) -> tuple[list[np.ndarray], int]:
     """Each per-object Series (one seed) or seeds x shapes DataFrame as an (n_seeds, n_objects)
     array over the union of their objects, sorted."""
