@@ -202,6 +202,69 @@ def test_neighbourhood_conv_inference_kernel_follows_the_weights():
     assert pool.conv.weight.grad.abs().sum() > 0
 
 
+def test_neighbourhood_conv_adds_a_feature_to_every_neighbour_before_its_relu():
+    torch.manual_seed(0)
+    pool = l2g_mod.NeighbourhoodConv(5, 8)
+    nbr, emb = torch.randn(1, 7, 5, 8), torch.randn(1, 7, 8)
+    spread = nbr + emb[:, :, None, :]                                   # the original's sum
+    ref = torch.relu(pool.conv(spread.permute(0, 3, 1, 2)))[..., 0].permute(0, 2, 1)
+    torch.testing.assert_close(pool(nbr, added=emb), ref)
+    # before the ReLU, not after it: the two differ wherever the ReLU clips
+    assert (pool(nbr, added=emb) - (pool(nbr) + emb)).abs().max() > 1e-3
+    short = pool(nbr[:, :, :3], added=emb)                              # padded clouds too
+    padded = torch.cat([nbr[:, :, :3], nbr[:, :, 2:3].expand(-1, -1, 2, -1)], dim=2)
+    torch.testing.assert_close(short, pool(padded, added=emb))
+
+
+@pytest.mark.parametrize("fusion", ["before_pool", "after_pool"])
+def test_classifier_fusion_follows_its_config(fusion):
+    model = small_model(classifier_fusion=fusion)
+    torch.manual_seed(1)
+    nbr = torch.randn(1, 5, model.config["neighbourhood"], 128)
+    c1, c2, cos = torch.rand(5, 3) - 0.5, torch.rand(5, 3) - 0.5, torch.rand(5) * 2 - 1
+    emb = model.cls_grasp_mlp(torch.cat([c2, cos[:, None]], -1))
+    h = model.cls_pool(nbr, added=emb[None])[0] if fusion == "before_pool" else model.cls_pool(nbr)[0] + emb
+    with torch.no_grad():
+        torch.testing.assert_close(model._classify(nbr, c1, c2, cos), model.cls_head(h)[:, 0])
+    with pytest.raises(ValueError, match="classifier_fusion"):
+        small_model(classifier_fusion="sideways")
+
+
+def test_kaiming_init_of_the_heads_and_torch_default_of_the_sampler():
+    torch.manual_seed(0)
+    kaiming, default = small_model(init="kaiming"), small_model(init="torch")
+    conv = kaiming.cls_pool.conv
+    fan_in = conv.weight[0].numel()                                     # 128 channels x K ranks
+    assert abs(conv.weight.std().item() / math.sqrt(2.0 / fan_in) - 1) < 0.05
+    assert conv.bias.abs().max() == 0 and kaiming.cls_head[0].bias.abs().max() == 0
+    # PyTorch's default is uniform with std 1 / sqrt(3 fan_in), sqrt(6) times narrower
+    assert abs(default.cls_pool.conv.weight.std().item() / math.sqrt(1.0 / (3 * fan_in)) - 1) < 0.05
+    assert default.cls_pool.conv.bias.abs().max() > 0
+    # the sampler keeps PyTorch's default init under both (as the original's SampleNet)
+    sampler = kaiming.sampler[0]
+    assert sampler.bias.abs().max() > 0
+    assert abs(sampler.weight.std().item() * math.sqrt(3 * sampler.in_features) - 1) < 0.05
+    with pytest.raises(ValueError, match="init"):
+        small_model(init="xavier")
+
+
+def test_checkpoints_from_before_the_fusion_key_load_as_they_were_built(tmp_path):
+    import l2g.models.checkpoint as ckpt_mod
+    model = small_model(classifier_fusion="after_pool", init="torch")
+    path = save_checkpoint(model, tmp_path / "old.pt")
+    payload = ckpt_mod.read(path)
+    for key in ("classifier_fusion", "init"):                           # as older files were
+        del payload["config"][key]
+    torch.save(payload, path)
+    loaded, _ = load_checkpoint(path)
+    assert loaded.config["classifier_fusion"] == "after_pool" and loaded.config["init"] == "torch"
+    torch.manual_seed(1)
+    nbr = torch.randn(1, 5, model.config["neighbourhood"], 128)
+    c1, c2, cos = torch.rand(5, 3) - 0.5, torch.rand(5, 3) - 0.5, torch.rand(5) * 2 - 1
+    with torch.no_grad():
+        torch.testing.assert_close(loaded._classify(nbr, c1, c2, cos), model._classify(nbr, c1, c2, cos))
+
+
 def test_heads_follow_the_original_layers():
     model = small_model()
     assert [m.out_features for m in model.reg_shared if isinstance(m, torch.nn.Linear)] == [128]
@@ -433,7 +496,9 @@ def test_predict_untrained_and_filters():
 @pytest.mark.parametrize("variant", [False, True])
 def test_score_grasps_gives_the_scores_predict_gives_its_own_grasps(variant):
     cloud = make_cloud(400, seed=5)
-    model = small_model(classifier_variant=variant, score_threshold=0.0)
+    model = confident_model(classifier_variant=variant, score_threshold=0.0)
+    with torch.no_grad():
+        model.cls_head[-1].bias.zero_()                   # unsaturated scores, spread apart
     pred = model.predict(cloud)
     assert len(pred["scores"]) > 1 and np.ptp(pred["scores"]) > 1e-4
     _, _, cos = geometry.grasp_to_contacts(pred["centers"], pred["quaternions"], pred["widths"])
@@ -471,7 +536,7 @@ def test_only_the_classifier_variant_sees_the_first_contact(variant):
 
 # --------------------------------------------------------------------------- checkpoints
 def test_checkpoint_round_trip(tmp_path, batch):
-    model = confident_model(classifier_variant=True)
+    model = confident_model(classifier_variant=True, score_threshold=0.0)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     for _ in range(3):
         opt.zero_grad()

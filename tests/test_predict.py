@@ -32,8 +32,9 @@ def scene(tmp_path_factory):
     cloud = render_view(box, positions[0], quats[0])
     np.save(tmp / "cloud.npy", cloud)
     torch.manual_seed(0)
-    # An untrained model with the score threshold at 0 so that every sampled grasp comes out.
-    model = L2G(encoder="pointnet", n_samples=32, neighbourhood=16, score_threshold=0.0)
+    # An untrained model with the score threshold at 0 so that every sampled grasp comes out
+    # (with PyTorch's default init its second contacts fall within the gripper's width).
+    model = L2G(encoder="pointnet", n_samples=32, neighbourhood=16, score_threshold=0.0, init="torch")
     save_checkpoint(model, tmp / "model.pt")
     return tmp, cloud
 

@@ -43,7 +43,8 @@ def trained_extra(model, seconds: float) -> dict:
 def tiny(kind: str):
     torch.manual_seed(0)
     if kind == "l2g":
-        return L2G(encoder="pointnet", n_samples=32, neighbourhood=16, score_threshold=0.0), save_l2g
+        # PyTorch's default init: the untrained model's grasps fit the gripper (some come out)
+        return L2G(encoder="pointnet", n_samples=32, neighbourhood=16, score_threshold=0.0, init="torch"), save_l2g
     return GPNet(encoder="pointnet", local_k=16, max_proposals_train=256, cls_grasps=64, chunk_size=512,
                  head_width=0.25), save_gpnet
 

@@ -87,6 +87,8 @@ class L2GParams:
     w_quat: float
     w_cls: float
     epochs_factor: int      # L2G trains this many times train.epochs (and lr_halve_every)
+    classifier_fusion: str  # before_pool (the original) or after_pool (see models/l2g.py)
+    init: str               # kaiming (the original's heads) or torch (PyTorch's default)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -208,7 +210,16 @@ def load_params(path: str | Path = "params.yaml", scale: str | None = None, seed
     params = Params(scale=scale, seed=seed, benchmark=benchmark, seeds=seeds,
                     **{g: _build(g, v) for g, v in groups.items()})
     _check_runs(params.train)
+    _check_l2g(params.l2g)
     return params
+
+
+def _check_l2g(p: L2GParams) -> None:
+    from l2g.models.l2g import CLASSIFIER_FUSIONS, INITS
+    for key, value, choices in (("classifier_fusion", p.classifier_fusion, CLASSIFIER_FUSIONS),
+                                ("init", p.init, INITS)):
+        if value not in choices:
+            raise ConfigError(f"params.yaml: l2g.{key} must be one of {', '.join(choices)}, got {value!r}")
 
 
 def _check_benchmark(raw: dict, prepare_fields: list[str]) -> str:

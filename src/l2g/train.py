@@ -68,7 +68,8 @@ def build_model(configuration: dict, params: Params, encoder_path: str | Path | 
         return L2G(encoder=configuration["encoder"], encoder_module=encoder_module,
                    n_samples=p.n_samples, project_k=p.project_k, neighbourhood=p.neighbourhood,
                    classifier_variant=configuration["classifier_variant"], w_simp=p.w_simp,
-                   w_proj=p.w_proj, w_reg=p.w_reg, w_quat=p.w_quat, w_cls=p.w_cls)
+                   w_proj=p.w_proj, w_reg=p.w_reg, w_quat=p.w_quat, w_cls=p.w_cls,
+                   classifier_fusion=p.classifier_fusion, init=p.init)
     from l2g.models.gpnet import GPNet
     p = params.gpnet
     return GPNet(encoder=configuration["encoder"], encoder_module=encoder_module, grid_size=p.grid_size,

@@ -15,9 +15,15 @@ Pipeline (DESIGN.md section 3), for one view cloud at a time:
 4. The regressor (128 -> 128, then 128 -> 256 -> 3 for c2 and 128 -> 256 -> 1 for the
    pitch cosine, both tanh) predicts the second contact c2 (absolute, normalised
    frame) and the pitch cosine; the grasp follows from ``geometry.contacts_to_grasp``.
-5. The classifier scores a grasp from the c1 neighbourhood feature plus an MLP
+5. The classifier scores a grasp from the c1 neighbourhood features plus an MLP
    (4 -> 64 -> 128, ReLU at its output) of (c2, cos) -- or of (c1, c2, cos) in the
-   ``classifier_variant`` (thesis Table 5.4) -- then 128 -> 512 -> 256 -> 1.
+   ``classifier_variant`` (thesis Table 5.4) -- then 128 -> 512 -> 256 -> 1.  As in
+   the original, the grasp embedding is added to each of the 100 neighbour features
+   before the classifier's pooling convolution and its ReLU (``classifier_fusion=
+   "before_pool"``); ``"after_pool"`` adds it to the pooled feature instead.
+6. ``init="kaiming"``: the regressor's and classifier's layers start kaiming-normal
+   (fan in, ReLU gain) with zero bias, as the original's convolution wrappers do;
+   ``"torch"`` keeps PyTorch's default.  The sampler keeps PyTorch's default in both.
 
 Loss choices worth knowing (documented here, not in DESIGN.md):
 
@@ -224,14 +230,23 @@ class NeighbourhoodConv(nn.Module):
         c_out, c_in, _, k = w.shape
         return w[:, :, 0, :].permute(0, 2, 1).reshape(c_out, k * c_in)
 
-    def forward(self, nbr_feats: torch.Tensor) -> torch.Tensor:
-        """(..., K, C) features of the K nearest points, nearest first -> (..., C)."""
+    def forward(self, nbr_feats: torch.Tensor, added: torch.Tensor | None = None) -> torch.Tensor:
+        """(..., K, C) features of the K nearest points, nearest first -> (..., C).
+
+        ``added`` (..., C), optional: a feature added to every neighbour before the
+        convolution (the original classifier's grasp embedding).  The convolution is
+        linear before its ReLU, so it enters as one product with the kernel summed over
+        the K ranks, the same numbers as adding it to each of the K rows.
+        """
         c_out, c_in, _, k = self.conv.weight.shape
         if nbr_feats.shape[-2] < k:
             pad = nbr_feats[..., -1:, :].expand(*nbr_feats.shape[:-2], k - nbr_feats.shape[-2], c_in)
             nbr_feats = torch.cat([nbr_feats, pad], dim=-2)
         flat = nbr_feats.reshape(*nbr_feats.shape[:-2], k * c_in)
-        return F.relu(F.linear(flat, self.kernel(), self.conv.bias))
+        pre = F.linear(flat, self.kernel(), self.conv.bias)
+        if added is not None:
+            pre = pre + F.linear(added, self.conv.weight[:, :, 0, :].sum(-1))
+        return F.relu(pre)
 
 
 def sampler_targets(points: torch.Tensor, pos_contacts: torch.Tensor, tol: float = CONTACT_TOLERANCE
@@ -268,6 +283,15 @@ def match_targets(c1: torch.Tensor, pos_contacts: torch.Tensor,
 
 
 # --------------------------------------------------------------------------- model
+# before_pool: the original adds the grasp embedding to each neighbour feature before
+# the classifier's pooling convolution and its ReLU; after_pool: to the pooled feature
+# (this study's first builds).  kaiming: the original's head initialisation; torch:
+# PyTorch's default.  Checkpoints without these keys were built as after_pool / torch.
+CLASSIFIER_FUSIONS = ("before_pool", "after_pool")
+INITS = ("kaiming", "torch")
+LEGACY_CONFIG = {"classifier_fusion": "after_pool", "init": "torch"}
+
+
 class L2G(nn.Module):
     """Learning2Grasp: end-to-end contact sampling, grasp regression and classification.
 
@@ -282,6 +306,7 @@ class L2G(nn.Module):
                  w_simp: float = 10.0, w_proj: float = 1.0, w_reg: float = 1.0,
                  w_quat: float = 0.1, w_cls: float = 1.0, max_width: float = 0.085,
                  score_threshold: float = 0.5, simp_gamma: float = 1.0, simp_delta: float = 0.0,
+                 classifier_fusion: str = "before_pool", init: str = "kaiming",
                  encoder_kwargs: dict | None = None, encoder_module: nn.Module | None = None):
         super().__init__()
         if not isinstance(encoder, str):
@@ -294,7 +319,12 @@ class L2G(nn.Module):
             w_simp=float(w_simp), w_proj=float(w_proj), w_reg=float(w_reg),
             w_quat=float(w_quat), w_cls=float(w_cls), max_width=float(max_width),
             score_threshold=float(score_threshold), simp_gamma=float(simp_gamma),
-            simp_delta=float(simp_delta))
+            simp_delta=float(simp_delta), classifier_fusion=str(classifier_fusion),
+            init=str(init))
+        if classifier_fusion not in CLASSIFIER_FUSIONS:
+            raise ValueError(f"classifier_fusion must be one of {CLASSIFIER_FUSIONS}, got {classifier_fusion!r}")
+        if init not in INITS:
+            raise ValueError(f"init must be one of {INITS}, got {init!r}")
         # The encoder's own settings travel with the checkpoint (e.g. DeCo's graph mode).
         if encoder_kwargs is None and encoder_module is not None:
             encoder_kwargs = getattr(encoder_module, "config", None)
@@ -318,6 +348,16 @@ class L2G(nn.Module):
         self.cls_head = _mlp([feat, 512, 256, 1])
         self.register_buffer("normalizer", torch.tensor(NORMALIZER, dtype=torch.float32),
                              persistent=False)
+        if init == "kaiming":
+            # The original's regressor and classifier layers (its Conv1d / Conv2d wrappers):
+            # kaiming_normal_ (fan in, ReLU gain) and zero bias.  The sampler keeps
+            # PyTorch's default, as in the original's SampleNet.
+            for head in (self.reg_pool, self.reg_shared, self.reg_c2, self.reg_cos,
+                         self.cls_pool, self.cls_grasp_mlp, self.cls_head):
+                for m in head.modules():
+                    if isinstance(m, (nn.Linear, nn.Conv2d)):
+                        nn.init.kaiming_normal_(m.weight)
+                        nn.init.zeros_(m.bias)
 
     # ----------------------------------------------------------------- building blocks
     @property
@@ -354,7 +394,11 @@ class L2G(nn.Module):
         grasp = [c2, cos[:, None]]
         if self.config["classifier_variant"]:
             grasp.insert(0, c1)
-        h = self.cls_pool(nbr)[0] + self.cls_grasp_mlp(torch.cat(grasp, dim=-1))
+        emb = self.cls_grasp_mlp(torch.cat(grasp, dim=-1))
+        if self.config["classifier_fusion"] == "before_pool":
+            h = self.cls_pool(nbr, added=emb[None])[0]
+        else:
+            h = self.cls_pool(nbr)[0] + emb
         return self.cls_head(h)[:, 0]
 
     # ----------------------------------------------------------------- training
@@ -523,5 +567,6 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu",
     its config differs from ``expected_config`` on any key given there, or its weights
     do not fit the architecture its config describes.
     """
-    return checkpoint.load(path, CHECKPOINT_KIND, lambda config: L2G(**config), map_location,
+    return checkpoint.load(path, CHECKPOINT_KIND, lambda config: L2G(**{**LEGACY_CONFIG, **config}),
+                           map_location,
                            expected_config, payload)
