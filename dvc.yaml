@@ -37,6 +37,7 @@ stages:
       - src/l2g/models/ops.py
       - src/l2g/models/encoders.py
       - src/l2g/models/deco_pretrain.py
+      - src/l2g/pretraining.py
       - src/l2g/models/checkpoint.py
       - data/${benchmark}/benchmark
       - data/${benchmark}/pretrain_shapes.npz
@@ -242,7 +243,7 @@ stages:
     deps:
       - notebooks/07_timing.ipynb
       - src/l2g/evaluate.py
-      - src/l2g/report.py       # machine_description: the CPU in Table 5.3
+      - src/l2g/machine.py      # the CPU in Table 5.3
       - src/l2g/models
       - src/l2g/train.py
       - src/l2g/data/views.py
@@ -295,6 +296,7 @@ stages:
     deps:
       - notebooks/08_report.ipynb
       - src/l2g/report.py
+      - src/l2g/machine.py      # the CPU named beside Table 5.3
       - src/l2g/claims.py
       - src/l2g/metrics.py
       - docs/thesis_tables.csv

@@ -462,3 +462,7 @@ def test_objects_without_positives_are_named_with_what_their_candidates_did():
     md = R.objects_without_positives_markdown(none)
     assert "| heavy | shift | ycb_drill | 200 | 895.0 | 10 | fallen (80.0) |" in md
     assert "None" in R.objects_without_positives_markdown(none.iloc[:0])
+    # an object with no simulated candidate at all says so, with no empty share after it
+    bare = objects.iloc[[0]].assign(candidates=0, status_5=0)
+    md = R.objects_without_positives_markdown(R.objects_without_positives(bare))
+    assert "| 0 | no candidate |" in md and "()" not in md

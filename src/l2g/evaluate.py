@@ -306,7 +306,7 @@ def time_runs(params, runs: list[str], study, progress: bool = True, rounds: int
     views.  Returns (one summary row per run, per-object rows: method, run, shape, seconds).
     """
     from l2g.config import METHOD_NAMES
-    from l2g.report import machine_description
+    from l2g.machine import machine_description
     from l2g.train import load_model
 
     if rounds < 1:

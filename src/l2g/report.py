@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import platform
 import shutil
 from pathlib import Path
 
@@ -41,6 +40,7 @@ import pandas as pd
 from l2g import claims as C
 from l2g.config import run_name
 from l2g.geometry import quat_to_matrix
+from l2g.machine import machine_description
 from l2g.metrics import COUNT_COLUMNS, METRICS, TOP_COUNTS, TOP_PERCENTS, match_matrix, summarize
 from l2g.sim.protocol import Status
 
@@ -90,20 +90,6 @@ def thesis_by_name(thesis: dict) -> dict[str, dict]:
         "5.2": {(f"{m}-{e or 'PointNet++'}", metric): v for (metric, m, e), v in thesis["5.2"].items()},
         "5.4": {(names[variant], metric): v for (metric, variant), v in thesis["5.4"].items()},
     }
-
-
-def machine_description() -> str:
-    """The CPU the numbers were measured on (its model name where Linux tells it), its
-    core count and OS: times, and the last bits of every float, depend on it."""
-    import os
-    cpu = platform.processor() or platform.machine()
-    try:
-        names = [line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                 if line.startswith("model name")]
-        cpu = names[0] if names else cpu
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} CPU cores, {platform.system()} (CPU only)"
 
 
 # --------------------------------------------------------------------------- the runs
@@ -365,7 +351,12 @@ def objects_without_positives_markdown(none: pd.DataFrame) -> str:
         ["object", "split", "category", "largest side (mm)", "mass (g)", "simulated candidates",
          "commonest verdict instead (%)"],
         [[r.object, r.split, r.category, f"{r.largest_side_mm:.0f}", f"{r.mass_g:.1f}", r.candidates,
-          f"{r.commonest_verdict} ({pct(r.share)})"] for r in none.itertuples()])
+          verdict_cell(r.commonest_verdict, r.share)] for r in none.itertuples()])
+
+
+def verdict_cell(verdict: str, share: float) -> str:
+    """'object collision (62.0 %)'; an object without a simulated candidate says only that."""
+    return verdict if np.isnan(share) else f"{verdict} ({pct(share)})"
 
 
 def _summaries_of(rows: pd.DataFrame, skip_empty: bool) -> pd.DataFrame:
@@ -620,12 +611,6 @@ def build_report(params, study, out_dir: str | Path | None = None) -> dict:
 
 
 # --------------------------------------------------------------------------- figures
-def object_interval(per_view: pd.DataFrame, metric: str, column: str, seed: int,
-                    n_boot: int = C.N_BOOT) -> tuple[float, float]:
-    """The 95 % bootstrap interval of a table cell over the objects (and seeds), as the claims resample them."""
-    return C.object_interval(per_view, metric, column, seed, n_boot)
-
-
 def plot_results_table(table: pd.DataFrame, per_view: dict[str, pd.DataFrame], seed: int, title: str,
                        path: str | Path):
     """A results table (5.1 / 5.2 / 5.4) as grouped bars: one panel per metric, one group per
@@ -641,7 +626,7 @@ def plot_results_table(table: pd.DataFrame, per_view: dict[str, pd.DataFrame], s
         for i, run in enumerate(run_ids):
             rows = table[(table["run_id"] == run) & (table["metric"] == metric)].set_index("source")
             ours = 100 * rows.loc["ours", TOPS].to_numpy(float)
-            lo, hi = np.array([object_interval(per_view[run], metric, t, seed) for t in TOPS]).T * 100
+            lo, hi = np.array([C.object_interval(per_view[run], metric, t, seed) for t in TOPS]).T * 100
             err = np.vstack([ours - lo, hi - ours])
             pos = x - 0.4 + width * (i + 0.5)
             ax.bar(pos, ours, width * 0.9, yerr=np.where(np.isnan(err), 0, err), capsize=2,
