@@ -299,6 +299,7 @@ stages:
       - src/l2g/machine.py      # the CPU named beside Table 5.3
       - src/l2g/claims.py
       - src/l2g/metrics.py
+      - src/l2g/diagnostics.py
       - docs/thesis_tables.csv
       - src/l2g/viz.py
       - src/l2g/config.py       # the runs' display names
@@ -338,6 +339,8 @@ stages:
       - reports/${benchmark}/tables.md:
           cache: false
       - reports/${benchmark}/outcomes_by_object.csv:
+          cache: false
+      - reports/${benchmark}/diagnostics.csv:
           cache: false
       - reports/${benchmark}/figures:
           cache: false

@@ -39,9 +39,8 @@ import pandas as pd
 
 from l2g import claims as C
 from l2g.config import run_name
-from l2g.geometry import quat_to_matrix
 from l2g.machine import machine_description
-from l2g.metrics import COUNT_COLUMNS, METRICS, TOP_COUNTS, TOP_PERCENTS, match_matrix, summarize
+from l2g.metrics import COUNT_COLUMNS, METRICS, TOP_COUNTS, TOP_PERCENTS, summarize
 from l2g.sim.protocol import Status
 
 TOPS = [f"top{p}" for p in TOP_PERCENTS]
@@ -806,10 +805,11 @@ def object_outcomes(pred, grasps_of) -> pd.DataFrame:
     the object's annotated grasps that succeed: how forgiving it is), rule_based_success
     (headline rule), one share per simulator outcome (:data:`OUTCOMES`), axis_offset_mm
     (median distance, along each grasp's closing axis, from its centre to the nearest
-    positive annotated grasp within the rule's thresholds; NaN when none is), width_gap_mm
-    (median |width - that positive's width|, the same grasps), and failure_share (the
-    object's share of the run's failed grasps).
+    positive annotated grasp within the rule's thresholds, :func:`l2g.diagnostics.object_errors`;
+    NaN when none is), width_gap_mm (median |width - that positive's width|, the same
+    grasps), and failure_share (the object's share of the run's failed grasps).
     """
+    from l2g.diagnostics import object_errors
     from l2g.evaluate import HEADLINE_SYMMETRIC   # (l2g.evaluate imports torch)
 
     status = np.asarray(pred["status"])
@@ -823,17 +823,12 @@ def object_outcomes(pred, grasps_of) -> pd.DataFrame:
         widths = np.asarray(pred["widths"])[sel]
         g = grasps_of(shape)
         pos = np.asarray(g["success"], bool)
-        gt_c, gt_q = g["centers"][pos], g["quats"][pos]
-        matches = match_matrix(centers, quats, gt_c, gt_q, symmetric=HEADLINE_SYMMETRIC)
-        matched = matches.any(axis=1)
+        err = object_errors(centers, quats, widths, g, symmetric=HEADLINE_SYMMETRIC)
+        matched = err["matched"]
         offset = width_gap = np.nan
         if matched.any():
-            dist = np.linalg.norm(centers[:, None] - gt_c[None], axis=-1)
-            nearest = np.where(matches, dist, np.inf).argmin(axis=1)[matched]
-            closing = quat_to_matrix(quats[matched])[:, :, 0]
-            along = np.abs(((centers[matched] - gt_c[nearest]) * closing).sum(axis=-1))
-            offset = 1000.0 * float(np.median(along))
-            width_gap = 1000.0 * float(np.median(np.abs(widths[matched] - g["widths"][pos][nearest])))
+            offset = float(np.median(err["axis_offset_abs_mm"][matched]))
+            width_gap = float(np.median(np.abs(err["width_error_mm"][matched])))
         annotated = float(pos.mean()) if len(pos) else np.nan
         rows.append({"shape": shape, "grasps": int(sel.sum()), "annotated_success": annotated,
                      "rule_based_success": float(matched.mean()),
@@ -867,6 +862,49 @@ def outcomes_by_object(params, study, runs=None, out_dir: str | Path | None = No
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     df.to_csv(Path(out_dir) / "outcomes_by_object.csv", index=False, float_format="%.5g")
     return df
+
+
+def precision_diagnostics(params, study, out_dir: str | Path | None = None) -> tuple[pd.DataFrame, dict]:
+    """:func:`l2g.diagnostics.diagnose` of the headline runs' test predictions (first seed):
+    writes ``diagnostics.csv`` (per object and pooled, by simulator outcome) to ``out_dir``
+    (default the benchmark's reports folder) and ``figures/diagnostics.png``; returns
+    (the summary, {display name: per-grasp errors})."""
+    from l2g.data.layout import GPNetData
+    from l2g.diagnostics import diagnose, plot_diagnostics
+
+    data = GPNetData(study.data_root)
+    out_dir = Path(out_dir) if out_dir is not None else study.reports
+    summaries, errors = [], {}
+    for run in study_runs(params).headline:
+        path = study.predictions(run, params.seeds[0], "test")
+        if not path.is_file():
+            raise ValueError(f"{path}: missing; run the evaluation stages first (dvc repro)")
+        name = run_name(params.train.configurations[run])
+        errors[name], summary = diagnose(data, path, run=name)
+        summaries.append(summary)
+    summary = pd.concat(summaries, ignore_index=True)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary.to_csv(out_dir / "diagnostics.csv", index=False, float_format="%.5g")
+    (out_dir / "figures").mkdir(exist_ok=True)
+    plot_diagnostics(errors, out_dir / "figures" / "diagnostics.png")
+    return summary, errors
+
+
+def diagnostics_markdown(summary: pd.DataFrame) -> str:
+    """The pooled rows of :func:`precision_diagnostics`: per run and outcome, how far the
+    grasps sit from the nearest good annotated grasp (matched: within the rule's thresholds)."""
+    signed = lambda x: "-" if np.isnan(x) else f"{x:+.1f}"  # noqa: E731
+    plain = lambda x: "-" if np.isnan(x) else f"{x:.1f}"    # noqa: E731
+    groups = {"all": "all grasps", "success": "success", "collide_object": "collide object",
+              "collide_ground": "collide table"}
+    pooled = summary[(summary["shape"] == "all") & summary["group"].isin(list(groups))]
+    rows = [[r.run, groups[r.group], r.grasps, pct(r.share_of_object), pct(r.matched),
+             f"{signed(r.width_error_mm_median)} ({signed(r.width_error_mm_p10)}, {signed(r.width_error_mm_p90)})",
+             plain(r.axis_offset_abs_mm_median), plain(r.perp_offset_mm_median)]
+            for r in pooled.itertuples()]
+    return markdown_table(["run", "outcome", "grasps", "share (%)", "matched (%)",
+                           "width error, median (p10, p90) (mm)", "|offset along closing axis|, median (mm)",
+                           "offset across it, median (mm)"], rows)
 
 
 def outcomes_markdown(outcomes: pd.DataFrame, worst: int = 5) -> str:
