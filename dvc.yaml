@@ -88,6 +88,7 @@ stages:
       - train.cls_grasps
       - train.cls_positive_ratio
       - pretrain.deco_dynamic_graph
+      - pretrain.deco_local_conv
       - l2g
       - scales.smoke.train
       - scales.smoke.l2g
@@ -133,6 +134,7 @@ stages:
       - train.cls_grasps
       - train.cls_positive_ratio
       - pretrain.deco_dynamic_graph
+      - pretrain.deco_local_conv
       - gpnet
       - scales.smoke.train
       - scales.smoke.gpnet

@@ -47,6 +47,14 @@ pretrain:
   # cloud here); false reuses one xyz kNN graph (~36 ms): the CPU profile.  Also applies
   # to DeCo trained from scratch.
   deco_dynamic_graph: false
+  # DeCo's local convolution. gpdnet: GPDNet's edge-conditioned rank-11 convolution (kNN-8,
+  # edge weights exp(-d^2/10), self loop, / 9), DeCo as published; mean_edgeconv: a
+  # mean-aggregated EdgeConv, the ablation every committed result was trained with (kept
+  # until a rerun). One encoder forward+backward, 1024 points, 1 thread (CPU time, two runs,
+  # under nice on a busy 2-core machine: compare the ratios): xyz graphs 0.15-0.17 s
+  # mean_edgeconv vs 0.72-0.96 s gpdnet (5-6x), dynamic graphs 0.20-0.26 s vs 0.74-1.05 s
+  # (~4x); 1.49 M vs 1.94 M encoder parameters (local convolutions 118 k vs 570 k).
+  deco_local_conv: mean_edgeconv
 
 train:
   l2g_runs: [l2g_deco, l2g_deco_variant]

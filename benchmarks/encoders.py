@@ -26,8 +26,10 @@ import time
 PROFILES = {
     "pointnet": ("pointnet", {}),
     "pointnet2": ("pointnet2", {}),
-    "deco": ("deco", {}),  # dynamic graphs, as published
-    "deco-static": ("deco", {"dynamic_graph": False}),  # the CPU profile
+    "deco": ("deco", {}),  # dynamic graphs and GPDNet's local convolution, as published
+    "deco-mean": ("deco", {"local_conv": "mean_edgeconv"}),  # dynamic graphs, the light local conv
+    "deco-static": ("deco", {"dynamic_graph": False, "local_conv": "mean_edgeconv"}),  # the CPU profile
+    "deco-static-gpdnet": ("deco", {"dynamic_graph": False}),  # xyz graphs, GPDNet's local conv
 }
 
 

@@ -14,8 +14,10 @@ torch.set_num_threads(1)
 SMALL = {
     "pointnet": dict(width=0.25),
     "pointnet2": dict(width=0.25),
-    "deco": dict(width=0.25),
+    "deco": dict(width=0.25),                                  # local_conv="gpdnet"
     "deco_static": dict(width=0.25, dynamic_graph=False),
+    "deco_mean": dict(width=0.25, local_conv="mean_edgeconv"),
+    "deco_static_mean": dict(width=0.25, dynamic_graph=False, local_conv="mean_edgeconv"),
 }
 
 

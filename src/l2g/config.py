@@ -54,6 +54,7 @@ class Pretrain:
     views_per_shape: int    # partial views of training objects used as unlabelled shapes
     threads: int
     deco_dynamic_graph: bool  # DeCo rebuilds kNN graphs on features (published) or reuses the xyz graph (CPU)
+    deco_local_conv: str      # DeCo's local convolution: gpdnet (GPDNet's, as published) or mean_edgeconv
 
 
 @dataclasses.dataclass(frozen=True)
@@ -208,6 +209,7 @@ def load_params(path: str | Path = "params.yaml", scale: str | None = None, seed
     params = Params(scale=scale, seed=seed, benchmark=benchmark, seeds=seeds,
                     **{g: _build(g, v) for g, v in groups.items()})
     _check_runs(params.train)
+    _check_pretrain(params.pretrain)
     return params
 
 
@@ -249,6 +251,17 @@ def run_name(configuration: dict) -> str:
     if configuration.get("classifier_variant"):
         name += ", classifier variant"
     return name
+
+
+#: DeCo's local convolutions (l2g.models.encoders.DECO_LOCAL_CONVS; kept here so that
+#: reading the parameters does not import torch).
+DECO_LOCAL_CONVS = ("gpdnet", "mean_edgeconv")
+
+
+def _check_pretrain(pretrain: Pretrain) -> None:
+    if pretrain.deco_local_conv not in DECO_LOCAL_CONVS:
+        raise ConfigError(f"params.yaml: pretrain.deco_local_conv must be one of {', '.join(DECO_LOCAL_CONVS)}, "
+                          f"got {pretrain.deco_local_conv!r}")
 
 
 def _check_runs(train: Train) -> None:

@@ -121,9 +121,9 @@ def pretrain_and_probe(shapes: list, probe: dict, p: Pretrain, seed: int, out_pa
     from l2g.models.encoders import build_encoder
 
     torch.manual_seed(seed)
-    random_init = build_encoder("deco", dynamic_graph=p.deco_dynamic_graph)
+    random_init = build_encoder("deco", dynamic_graph=p.deco_dynamic_graph, local_conv=p.deco_local_conv)
     torch.manual_seed(seed)
-    encoder = build_encoder("deco", dynamic_graph=p.deco_dynamic_graph)
+    encoder = build_encoder("deco", dynamic_graph=p.deco_dynamic_graph, local_conv=p.deco_local_conv)
     # unit_sphere=False: pretrain at the scale the grasping networks see (the table frame
     # divided by NORMALIZER), not DeCo's unit sphere, so the features transfer unscaled.
     history = pretrain(encoder, shapes, epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, seed=seed,

@@ -56,7 +56,8 @@ def build_model(configuration: dict, params: Params, encoder_path: str | Path | 
     encoder_module = None
     if configuration["encoder"] == "deco" and not configuration["pretrained"]:
         from l2g.models.encoders import build_encoder
-        encoder_module = build_encoder("deco", dynamic_graph=params.pretrain.deco_dynamic_graph)
+        encoder_module = build_encoder("deco", dynamic_graph=params.pretrain.deco_dynamic_graph,
+                                       local_conv=params.pretrain.deco_local_conv)
     if configuration["pretrained"]:
         from l2g.models.deco_pretrain import load_encoder
         if encoder_path is None or not Path(encoder_path).is_file():

@@ -32,7 +32,7 @@ import torch
 import torch.nn.functional as F
 
 from . import checkpoint
-from .encoders import ENCODERS, DeCoEncoder, PointEncoder
+from .encoders import ENCODERS, DeCoEncoder, PointEncoder, legacy_encoder_kwargs
 
 __all__ = [
     "normalize_unit_sphere",
@@ -300,8 +300,8 @@ def load_encoder(path, map_location="cpu") -> PointEncoder:
     name = (payload.get("extra") or {}).get("name")
     if name not in ENCODERS:
         raise ValueError(f"{path} is not an l2g encoder checkpoint (encoder name {name!r})")
-    encoder, _ = checkpoint.from_payload(payload, path, CHECKPOINT_KIND,
-                                         lambda config: ENCODERS[name](**config), map_location)
+    build = lambda config: ENCODERS[name](**legacy_encoder_kwargs(name, config))  # noqa: E731
+    encoder, _ = checkpoint.from_payload(payload, path, CHECKPOINT_KIND, build, map_location)
     return encoder.eval()
 
 

@@ -47,13 +47,23 @@ Cost-saving rewrites (exactly the same functions as the textbook layers)
   this equals ``LeakyReLU((W_1 - W_2) x_i + b + max_j W_2 x_j)``, and the max over
   neighbours is :func:`~l2g.models.ops.neighbour_max`, which never builds the
   (B, N, k, C) edge tensor.
-* DeCo's graph convolution ``mean_j W [h_i, h_j - h_i]`` is
-  ``(W_1 - W_2) h_i + W_2 mean_j h_j``, the mean a sparse product with the graph's
+* The ``mean_edgeconv`` ablation of DeCo's local convolution, ``mean_j W [h_i, h_j - h_i]``,
+  is ``(W_1 - W_2) h_i + W_2 mean_j h_j``, the mean a sparse product with the graph's
   :func:`~l2g.models.ops.mean_operator` (built once, used by all six layers).
+* GPDNet's edge-conditioned convolution (DeCo's local branch, :class:`_GPDConv`) never
+  builds a per-edge weight matrix, nor even a per-edge rank-R factor for its output
+  side: ``Theta1_ij h_j = [a_ij, 1] . U(h_j)`` with ``U(h)`` a per-point linear map of
+  ``h`` (computed once per point, then gathered), and ``sum_j Theta2_ij^T y_ij =
+  V^T sum_j [a_ij, 1] (x) y_ij`` (the neighbour sum taken before the product with the
+  fixed tensor V).  :func:`~l2g.models.ops.neighbour_bilinear` applies ``U(h_j)`` one
+  neighbour slot at a time, so no (B, N, k, (F + 1) R) tensor is kept either: the
+  largest tensors kept for the backward pass are (B, N, k, F + 1) and (B, N, (F + 1) R).
 * DGCNN's global feature ``max_N LeakyReLU(W x + b)`` is ``LeakyReLU(max_N (W x) + b)``
   (both maps increasing per channel): the activation runs on (B, 1024), not (B, N, 1024).
 """
 from __future__ import annotations
+
+import math
 
 import torch
 import torch.nn.functional as F
@@ -68,8 +78,12 @@ __all__ = [
     "PointNetEncoder",
     "PointNet2Encoder",
     "DeCoEncoder",
+    "DECO_LOCAL_CONVS",
     "build_encoder",
     "ENCODERS",
+    "LEGACY_DEFAULTS",
+    "legacy_encoder_kwargs",
+    "recorded_encoder_kwargs",
 ]
 
 POINT_DIM = 128
@@ -317,12 +331,13 @@ class _EdgeConv(nn.Module):
 
 
 class _GraphConv(nn.Module):
-    """Graph convolution of the local (denoising) branch.
+    """The ``mean_edgeconv`` convolution of the local branch (an ablation of DeCo).
 
     ``h_i' = mean_j W [h_i, h_j - h_i] + b = (W_1 - W_2) h_i + W_2 mean_j h_j + b``
-    over the kNN graph (self excluded): a mean-aggregated EdgeConv, used as a
-    light stand-in for GPDNet's edge-conditioned graph convolution.  The neighbour
-    mean is a sparse product with the graph's :func:`~l2g.models.ops.mean_operator`.
+    over the kNN graph (self excluded): a mean-aggregated EdgeConv, lighter than
+    GPDNet's edge-conditioned convolution (:class:`_GPDConv`, DeCo as published) and
+    the local convolution of every model trained before that one was built.  The
+    neighbour mean is a sparse product with the graph's :func:`~l2g.models.ops.mean_operator`.
     """
 
     def __init__(self, cin, cout):
@@ -335,22 +350,153 @@ class _GraphConv(nn.Module):
         return F.linear(h, w1 - w2, self.lin.bias) + F.linear(ops.neighbour_mean(h, mean_op), w2)
 
 
+class _GPDConv(nn.Module):
+    """GPDNet's graph convolution (Pistilli et al. 2020) as DeCo's local branch uses it.
+
+    For point i, its k nearest neighbours j (self excluded) and input features h (C)::
+
+        a_ij   = LeakyReLU_0.02(W0 (h_j - h_i) + b0)                    (F = C, the "FNet")
+        T1_ij  = reshape_{R x C}(a_ij W1_hat) + B1                        (R x C)
+        T2_ij  = reshape_{R x C'}(a_ij W2_hat) + B2                       (R x C')
+        l_ij   = Wl a_ij + bl                                             (R)
+        m_ij   = T2_ij^T diag(l_ij) T1_ij h_j                             (C')
+        h_i'   = (W_sl h_i + sum_j exp(-|h_j - h_i|^2 / 10) m_ij) / (k + 1) + b
+
+    The edge operator ``T2^T diag(l) T1`` is a rank-R (R = 11) matrix conditioned on the
+    feature difference; the neighbour's own features h_j are what it transforms.
+    ``W_hat`` is partially circulant: a (F, stride R) matrix W applied to circularly
+    shifted copies of a_ij, block s using the shift 0 (s = 0) or (s + 1) stride (mod F),
+    the ceil(C / stride) blocks concatenated and cut to R C entries.  In the published
+    sizes (C = F = 99, stride 33) the shifts are 0, 66 and 99 = 0, so the third block
+    repeats the first.  The edge weights exp(-d / 10) use the squared feature distance
+    without normalisation; the self loop (no bias of its own) and the k messages are
+    averaged by the division by k + 1 and one bias b is added.  No activation inside:
+    the caller applies LeakyReLU 0.2.  Initialisation as published: W0 and W_sl Xavier
+    normal, W1 and W2 N(0, 1 / (sqrt(F) sqrt(C))), Wl N(0, 1 / sqrt(R)), biases zero.
+    Without BatchNorm (L2G builds DeCo with ``bn=False``) a convolution so initialised
+    shrinks its input about 10x (the messages start near zero, the self loop is divided
+    by k + 1), so at initialisation a residual block passes h nearly unchanged.
+
+    Two details of the published PyTorch code (L2G's and DeCo's ``GPDNet.py``) differ
+    from GPDNet's TensorFlow original: the FNet's LeakyReLU slope is 0.02 there (TF's
+    default, 0.2, in the original) -- 0.02 is used here; and the summed messages, laid
+    out (B N, C'), are reshaped to (B, C', N) instead of (B, N, C'), which mixes points
+    and channels -- here they stay (B, N, C') as in the original (and in the paper's
+    formula), which keeps the layer permutation equivariant.
+
+    Computed without per-edge operators: ``T1_ij h_j = [a_ij, 1] . U(h_j)`` with U a
+    per-point linear map of h (computed per point, gathered per edge), and the sum over
+    j of ``T2_ij^T y_ij`` is ``V^T sum_j [a_ij, 1] (x) y_ij``, the neighbour sum taken
+    before the product with V; ``W0 (h_j - h_i) = W0 h_j - W0 h_i`` per point too.
+    """
+
+    fnet_slope = 0.02  # LeakyReLU slope inside the FNet (the L2G / DeCo PyTorch code)
+    distance_scale = 10.0
+
+    def __init__(self, cin: int, cout: int, rank: int = 11, stride: int | None = None):
+        super().__init__()
+        stride = -(-cin // 3) if stride is None else int(stride)
+        if rank < 1 or not 1 <= stride <= min(cin, cout):
+            raise ValueError(f"_GPDConv: need rank >= 1 and 1 <= stride <= {min(cin, cout)}, "
+                             f"got rank={rank}, stride={stride}")
+        self.cin, self.cout, self.rank, self.stride = int(cin), int(cout), int(rank), stride
+        f = self.fnet = self.cin
+        self.fnet_weight = nn.Parameter(torch.empty(f, cin))            # W0 (F, C)
+        self.fnet_bias = nn.Parameter(torch.empty(f))
+        self.theta1_weight = nn.Parameter(torch.empty(f, stride * rank))  # W1 (F, stride R)
+        self.theta1_bias = nn.Parameter(torch.empty(rank, cin))           # B1 (R, C)
+        self.theta2_weight = nn.Parameter(torch.empty(f, stride * rank))  # W2 (F, stride R)
+        self.theta2_bias = nn.Parameter(torch.empty(rank, cout))          # B2 (R, C')
+        self.thetal_weight = nn.Parameter(torch.empty(rank, f))           # Wl (R, F)
+        self.thetal_bias = nn.Parameter(torch.empty(rank))
+        self.self_weight = nn.Parameter(torch.empty(cout, cin))           # W_sl (C', C)
+        self.bias = nn.Parameter(torch.empty(cout))                       # b (C')
+        self.reset_parameters()
+
+    @torch.no_grad()
+    def reset_parameters(self) -> None:
+        f, c, r = self.fnet, self.cin, self.rank
+        nn.init.xavier_normal_(self.fnet_weight)
+        nn.init.normal_(self.theta1_weight, 0.0, 1.0 / math.sqrt(f * c))
+        nn.init.normal_(self.theta2_weight, 0.0, 1.0 / math.sqrt(f * c))
+        nn.init.normal_(self.thetal_weight, 0.0, 1.0 / math.sqrt(r))
+        nn.init.xavier_normal_(self.self_weight)
+        for b in (self.fnet_bias, self.theta1_bias, self.theta2_bias, self.thetal_bias, self.bias):
+            nn.init.zeros_(b)
+
+    def shifts(self, width: int) -> list[int]:
+        """The circular shifts of a_ij, one per block of the factor of output size R x width."""
+        n = -(-width // self.stride)
+        return [0] + [((s + 1) * self.stride) % self.fnet for s in range(1, n)]
+
+    def factor_weight(self, weight: torch.Tensor, width: int) -> torch.Tensor:
+        """``W_hat`` (F, R width): ``reshape(a W_hat)`` is the factor's (R, width) matrix.
+
+        ``roll(a, s) @ W == a @ roll(W, -s, rows)``: the shifts move to the weight.
+        """
+        blocks = [weight if s == 0 else weight.roll(-s, 0) for s in self.shifts(width)]
+        return torch.cat(blocks, 1)[:, :self.rank * width]
+
+    def _factor(self, weight, bias, width):
+        """(F + 1, R, width): the factor's weight and, as the last row, its bias."""
+        w = self.factor_weight(weight, width).reshape(self.fnet, self.rank, width)
+        return torch.cat([w, bias.unsqueeze(0)], 0)
+
+    def forward(self, h: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:  # h (B, N, C), idx (B, N, k)
+        B, N, _ = h.shape
+        k, f, r = idx.shape[-1], self.fnet, self.rank
+        diff = ops.gather(h, idx) - h.unsqueeze(2)                          # (B, N, k, C)
+        weight = torch.exp(diff.square().sum(-1, keepdim=True) / -self.distance_scale)
+        w0h = F.linear(h, self.fnet_weight)
+        a = F.leaky_relu(ops.gather(w0h, idx) - (w0h - self.fnet_bias).unsqueeze(2),
+                         self.fnet_slope)                                   # (B, N, k, F)
+        lam = F.linear(a, self.thetal_weight, self.thetal_bias)             # (B, N, k, R)
+        a1 = torch.cat([a, a.new_ones(a.shape[:-1] + (1,))], -1)            # (B, N, k, F + 1)
+        u = self._factor(self.theta1_weight, self.theta1_bias, self.cin)    # (F + 1, R, C)
+        uh = F.linear(h, u.reshape((f + 1) * r, self.cin)).view(B, N, f + 1, r)  # U(h), per point
+        x = ops.neighbour_bilinear(a1, uh, idx)                             # T1_ij h_j (B, N, k, R)
+        y = x * lam * weight
+        zt = torch.matmul(y.transpose(-1, -2), a1)                          # (B, N, R, F + 1): sum_j
+        v = self._factor(self.theta2_weight, self.theta2_bias, self.cout)   # (F + 1, R, C')
+        messages = F.linear(zt.reshape(B, N, r * (f + 1)), v.transpose(0, 1).reshape(r * (f + 1), self.cout).t())
+        return (F.linear(h, self.self_weight) + messages) / (k + 1) + self.bias
+
+
+#: DeCo's local convolutions: GPDNet's (as published) and the mean-aggregated EdgeConv.
+DECO_LOCAL_CONVS = ("gpdnet", "mean_edgeconv")
+
+
 class DeCoEncoder(PointEncoder):
     """DeCo encoder (Alberti et al.): a local denoising branch and a global DGCNN branch.
 
-    Local branch: MLP 3 -> 33 -> 66 -> 99, two residual blocks (``h + block(h)``) of
+    Local branch (GPDNet's denoiser as DeCo and L2G use it, without BatchNorm as L2G
+    trains it): MLP 3 -> 33 -> 66 -> 99, two residual blocks (``h + block(h)``) of
     three graph convolutions (each followed by LeakyReLU 0.2) at 99-d on a kNN-8
-    graph (self excluded), Linear 99 -> 128.
+    graph (self excluded) shared by the block's three convolutions, Linear 99 -> 128.
     Global branch: DGCNN, k = 24 (self included), EdgeConv 64 / 64 / 128 / 256,
     concat 512 -> 1024, max-pool (the 1024-d global), Linear 1024 -> 128 broadcast to
     the points.  Point features = LeakyReLU_0.2(local + global broadcast) (128);
     global feature = [max_N point features (128), DGCNN global (1024)] = 1152.
 
+    ``local_conv`` picks the local branch's graph convolution:
+
+    * ``"gpdnet"`` (the default, DeCo as published): GPDNet's edge-conditioned
+      convolution, :class:`_GPDConv` -- rank-11 edge operators computed from the
+      feature differences by a partially circulant FNet, edge weights
+      exp(-|h_j - h_i|^2 / 10), summed with a self loop and divided by k + 1.
+      ~95 k parameters per convolution at width 1.
+    * ``"mean_edgeconv"``: ``mean_j W [h_i, h_j - h_i] + b`` (:class:`_GraphConv`),
+      ~20 k parameters per convolution, several times cheaper; the local convolution
+      of every model trained before ``local_conv`` existed (checkpoints whose config
+      lacks the key load with it, see :data:`LEGACY_DEFAULTS`).  Which one the
+      pipeline trains is ``pretrain.deco_local_conv`` in params.yaml.
+
     ``dynamic_graph=True`` (DGCNN / GPDNet as published) rebuilds each kNN graph in
     feature space: EdgeConv 2-4 on their input features, each local residual block on
     its input features.  ``dynamic_graph=False`` (the fast CPU profile) builds one
     kNN-24 graph on xyz and uses it everywhere (its first 8 non-self neighbours for
-    the local branch); the kNN searches dominate the CPU time.
+    the local branch); the kNN searches dominate the CPU time.  Where N <= k the
+    graphs take all the other points (k = N - 1 locally, N globally).
 
     Pretraining heads (unused by ``forward``): ``denoise_head`` (128 -> 64 -> 3,
     predicts the displacement from a noisy point to the clean one, on the local
@@ -360,20 +506,29 @@ class DeCoEncoder(PointEncoder):
 
     name = "deco"
     min_points = 2
+    gpd_rank = 11  # rank of GPDNet's edge operators (DeCo / L2G: rank_theta 11)
 
     def __init__(self, width: float = 1.0, k_local: int = 8, k_global: int = 24,
-                 dynamic_graph: bool = True):
+                 dynamic_graph: bool = True, local_conv: str = "gpdnet"):
         if k_local < 1 or k_global < 1:
             raise ValueError(f"DeCoEncoder: k_local and k_global must be >= 1, got {k_local}, {k_global}")
+        if local_conv not in DECO_LOCAL_CONVS:
+            raise ValueError(f"DeCoEncoder: local_conv must be one of {DECO_LOCAL_CONVS}, got {local_conv!r}")
         super().__init__(width=width, k_local=int(k_local), k_global=int(k_global),
-                         dynamic_graph=bool(dynamic_graph))
+                         dynamic_graph=bool(dynamic_graph), local_conv=str(local_conv))
         w = lambda c: _scaled(c, width)  # noqa: E731
         s = 0.2
         # local branch
         c = w(99)
         self.local_pre = _MLP([3, w(33), w(66), c], s)
-        self.local_blocks = nn.ModuleList(
-            nn.ModuleList(_GraphConv(c, c) for _ in range(3)) for _ in range(2))
+        if local_conv == "gpdnet":
+            # published: stride 33 = 99 / 3, i.e. three circulant blocks at any width
+            self.local_blocks = nn.ModuleList(
+                nn.ModuleList(_GPDConv(c, c, self.gpd_rank, -(-c // 3)) for _ in range(3))
+                for _ in range(2))
+        else:
+            self.local_blocks = nn.ModuleList(
+                nn.ModuleList(_GraphConv(c, c) for _ in range(3)) for _ in range(2))
         self.local_out = nn.Linear(c, POINT_DIM)
         # global branch (DGCNN)
         ec = [w(64), w(64), w(128), w(256)]
@@ -384,7 +539,7 @@ class DeCoEncoder(PointEncoder):
         # pretraining heads
         self.denoise_head = nn.Sequential(nn.Linear(POINT_DIM, 64), nn.LeakyReLU(s), nn.Linear(64, 3))
         self.projector = nn.Sequential(nn.Linear(1024, 512), nn.ReLU(), nn.Linear(512, 128))
-        _he_init(self, s)
+        _he_init(self, s)  # nn.Linear only: _GPDConv keeps its published initialisation
 
     # -- graphs
     def _knn(self, x, k, exclude_self=False):
@@ -407,15 +562,21 @@ class DeCoEncoder(PointEncoder):
         """Per-point local features (B, N, 128), before the sum with the global branch."""
         h = self.local_pre(xyz)
         k = self.config["k_local"]
-        static = None if self.config["dynamic_graph"] else self._local_graph_from_xyz(xyz, xyz_idx)
         n = xyz.shape[1]
-        static = None if static is None else ops.mean_operator(static, n, h.dtype)
+        # mean_edgeconv takes the graph as its sparse mean operator, gpdnet as indices
+        mean = self.config["local_conv"] == "mean_edgeconv"
+        static = None if self.config["dynamic_graph"] else self._local_graph_from_xyz(xyz, xyz_idx)
+        if static is not None and mean:
+            static = ops.mean_operator(static, n, h.dtype)
         for block in self.local_blocks:
-            mean_op = static if static is not None else ops.mean_operator(
-                self._knn(h, k, exclude_self=True), n, h.dtype)
+            graph = static
+            if graph is None:  # dynamic: a kNN graph on the block's input features
+                graph = self._knn(h, k, exclude_self=True)
+                if mean:
+                    graph = ops.mean_operator(graph, n, h.dtype)
             r = h
             for conv in block:
-                r = _act(conv(r, mean_op), 0.2)
+                r = _act(conv(r, graph), 0.2)
             h = h + r
         return self.local_out(h)
 
@@ -463,3 +624,30 @@ def build_encoder(name: str, **kw) -> PointEncoder:
     if name not in ENCODERS:
         raise ValueError(f"unknown encoder {name!r}; choose one of {sorted(ENCODERS)}")
     return ENCODERS[name](**kw)
+
+
+#: Encoder options added after checkpoints were first written, with the value that
+#: rebuilds the encoders those checkpoints hold.  Models record their encoder's full
+#: ``config`` (:func:`recorded_encoder_kwargs`), so a saved config without the key
+#: predates the option.
+LEGACY_DEFAULTS = {"deco": {"local_conv": "mean_edgeconv"}}
+
+
+def legacy_encoder_kwargs(name: str, kwargs: dict | None) -> dict | None:
+    """A saved encoder config (or None) with the options it predates set as they were then."""
+    legacy = LEGACY_DEFAULTS.get(name)
+    if not legacy:
+        return kwargs
+    out = dict(kwargs or {})
+    for key, value in legacy.items():
+        out.setdefault(key, value)
+    return out
+
+
+def recorded_encoder_kwargs(module: nn.Module, kwargs: dict | None = None) -> dict | None:
+    """What a model's checkpoint records of its encoder: the module's full ``config``
+    (every option, defaults included) when it has one, else ``kwargs``."""
+    config = getattr(module, "config", None)
+    if isinstance(config, dict):
+        return dict(config)
+    return dict(kwargs) if kwargs else None

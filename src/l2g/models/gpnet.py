@@ -272,9 +272,11 @@ class GPNet(nn.Module):
         cfg["encoder_kwargs"] = dict(encoder_kwargs) if encoder_kwargs else None
         self._check_config(cfg)
         self.config = cfg
+        from l2g.models.encoders import build_encoder, recorded_encoder_kwargs
         if encoder_module is None:
-            from l2g.models.encoders import build_encoder
             encoder_module = build_encoder(cfg["encoder"], **(cfg["encoder_kwargs"] or {}))
+        # defaults included, so that a config without a key predates it (encoders.LEGACY_DEFAULTS)
+        cfg["encoder_kwargs"] = recorded_encoder_kwargs(encoder_module, cfg["encoder_kwargs"])
         self.encoder = encoder_module
         c, k = 128, int(cfg["local_k"])
         h0, h1, h2 = (max(1, round(v * float(cfg["head_width"]))) for v in (64, 512, 256))
@@ -729,9 +731,15 @@ def load_checkpoint(path, encoder_module: nn.Module | None = None,
     (its weights still come from the checkpoint); ``payload``: the file already read
     (:func:`l2g.models.checkpoint.read`).
     """
-    return checkpoint.load(path, CHECKPOINT_KIND,
-                           lambda config: GPNet(encoder_module=encoder_module, **config),
-                           map_location, payload=payload)
+    from l2g.models.encoders import legacy_encoder_kwargs
+
+    def build(config):
+        config = dict(config)
+        config["encoder_kwargs"] = legacy_encoder_kwargs(config.get("encoder", "pointnet2"),
+                                                         config.get("encoder_kwargs"))
+        return GPNet(encoder_module=encoder_module, **config)
+
+    return checkpoint.load(path, CHECKPOINT_KIND, build, map_location, payload=payload)
 
 
 # --------------------------------------------------------------------------- small helpers

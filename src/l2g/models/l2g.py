@@ -295,13 +295,12 @@ class L2G(nn.Module):
             w_quat=float(w_quat), w_cls=float(w_cls), max_width=float(max_width),
             score_threshold=float(score_threshold), simp_gamma=float(simp_gamma),
             simp_delta=float(simp_delta))
-        # The encoder's own settings travel with the checkpoint (e.g. DeCo's graph mode).
-        if encoder_kwargs is None and encoder_module is not None:
-            encoder_kwargs = getattr(encoder_module, "config", None)
-        self.config["encoder_kwargs"] = dict(encoder_kwargs) if encoder_kwargs else None
+        from l2g.models.encoders import build_encoder, recorded_encoder_kwargs
         if encoder_module is None:
-            from l2g.models.encoders import build_encoder
             encoder_module = build_encoder(encoder, **(encoder_kwargs or {}))
+        # The encoder's own settings travel with the checkpoint (e.g. DeCo's graph mode
+        # and local convolution), defaults included: see encoders.LEGACY_DEFAULTS.
+        self.config["encoder_kwargs"] = recorded_encoder_kwargs(encoder_module, encoder_kwargs)
         self.encoder = encoder_module
         feat = 128
         # Contact sampler (SampleNet).
@@ -523,5 +522,14 @@ def load_checkpoint(path: str | os.PathLike, map_location="cpu",
     its config differs from ``expected_config`` on any key given there, or its weights
     do not fit the architecture its config describes.
     """
-    return checkpoint.load(path, CHECKPOINT_KIND, lambda config: L2G(**config), map_location,
-                           expected_config, payload)
+    return checkpoint.load(path, CHECKPOINT_KIND, lambda config: L2G(**_upgrade_config(config)),
+                           map_location, expected_config, payload)
+
+
+def _upgrade_config(config: dict) -> dict:
+    """A saved config with the encoder options it predates set as they were then."""
+    from l2g.models.encoders import legacy_encoder_kwargs
+    config = dict(config)
+    config["encoder_kwargs"] = legacy_encoder_kwargs(config.get("encoder", "deco"),
+                                                     config.get("encoder_kwargs"))
+    return config

@@ -20,6 +20,9 @@ respect to the features (and distances).
   (EdgeConv's aggregation; a max-reducing sparse product on CPU).
 * :func:`mean_operator` / :func:`neighbour_mean` -- ``gather(x, idx).mean(2)`` as a
   sparse matrix product (one operator per graph, reused by every layer on it).
+* :func:`neighbour_bilinear` -- ``a[b, i, j] @ u[b, idx[b, i, j]]`` per edge, a row
+  vector of each edge times a matrix of its neighbour, without the gathered
+  (B, M, k, P, Q) tensor (GPDNet's edge operators applied to the neighbours).
 * :func:`three_nn_interpolate` -- PointNet++ inverse-distance interpolation from the
   3 nearest known points.
 * :func:`canonical_order` -- a permutation that sorts points by a hash of their
@@ -44,6 +47,7 @@ __all__ = [
     "MeanOperator",
     "mean_operator",
     "neighbour_mean",
+    "neighbour_bilinear",
     "three_nn_interpolate",
     "canonical_order",
 ]
@@ -324,6 +328,59 @@ def neighbour_mean(x: torch.Tensor, operator: MeanOperator) -> torch.Tensor:
     else:
         out = _SparseMean.apply(flat, matrix, transpose)
     return out.reshape(B, M, -1)
+
+
+class _NeighbourBilinear(torch.autograd.Function):
+    """out[b, i, j] = a[b, i, j] @ u[b, idx[b, i, j]], one neighbour slot j at a time."""
+
+    @staticmethod
+    def forward(ctx, a, u, idx):
+        B, M, k, P = a.shape
+        N, Q = u.shape[1], u.shape[-1]
+        flat_u = u.reshape(B * N, P, Q)
+        flat_a = a.reshape(B * M, k, P)
+        cols = _flat_index(idx, N).reshape(B * M, k)
+        out = a.new_empty(B * M, k, Q)
+        for j in range(k):
+            out[:, j] = torch.bmm(flat_a[:, j].unsqueeze(1), flat_u.index_select(0, cols[:, j])).squeeze(1)
+        ctx.save_for_backward(a, u, cols)
+        return out.reshape(B, M, k, Q)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad):
+        a, u, cols = ctx.saved_tensors
+        B, M, k, P = a.shape
+        N, Q = u.shape[1], u.shape[-1]
+        flat_u = u.reshape(B * N, P, Q)
+        flat_a = a.reshape(B * M, k, P)
+        grad = grad.reshape(B * M, k, Q)
+        grad_a = torch.empty_like(flat_a) if ctx.needs_input_grad[0] else None
+        grad_u = torch.zeros_like(flat_u) if ctx.needs_input_grad[1] else None
+        for j in range(k):
+            g = grad[:, j]
+            if grad_a is not None:
+                grad_a[:, j] = torch.bmm(flat_u.index_select(0, cols[:, j]), g.unsqueeze(-1)).squeeze(-1)
+            if grad_u is not None:
+                grad_u.index_add_(0, cols[:, j], flat_a[:, j].unsqueeze(-1) * g.unsqueeze(1))
+        return (None if grad_a is None else grad_a.reshape(a.shape),
+                None if grad_u is None else grad_u.reshape(u.shape), None)
+
+
+def neighbour_bilinear(a: torch.Tensor, u: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """``out[b, i, j] = a[b, i, j] @ u[b, idx[b, i, j]]``: ``a (B, M, k, P)``, ``u (B, N, P, Q)``,
+    ``idx (B, M, k)`` -> ``(B, M, k, Q)``.
+
+    Equal to ``(a.unsqueeze(-2) @ gather(u, idx)).squeeze(-2)`` (u's last two dimensions
+    flattened for the gather), without keeping the gathered (B, M, k, P, Q) tensor: the
+    neighbour slots are processed one at a time, and the backward pass gathers again
+    (about 2x faster on CPU, and only ``a`` and ``u`` are saved for the backward).
+    """
+    if a.dim() != 4 or u.dim() != 4 or idx.dim() != 3 or tuple(a.shape[:3]) != tuple(idx.shape) \
+            or u.shape[0] != a.shape[0] or u.shape[2] != a.shape[3]:
+        raise ValueError(f"neighbour_bilinear: need a (B, M, k, P), u (B, N, P, Q) and idx (B, M, k), got "
+                         f"{tuple(a.shape)}, {tuple(u.shape)} and {tuple(idx.shape)}")
+    return _NeighbourBilinear.apply(a, u, idx)
 
 
 def _fps_numpy(x: np.ndarray, m: int, start: int) -> np.ndarray:
