@@ -466,3 +466,22 @@ def test_objects_without_positives_are_named_with_what_their_candidates_did():
     bare = objects.iloc[[0]].assign(candidates=0, status_5=0)
     md = R.objects_without_positives_markdown(R.objects_without_positives(bare))
     assert "| 0 | no candidate |" in md and "()" not in md
+
+
+def test_diagnostics_markdown_shows_the_pooled_rows_by_outcome():
+    """Only the pooled ("all") rows, the four outcome groups named as the tables name them,
+    signed width errors, unsigned offsets, '-' where nothing matched (mutation: per-object
+    rows leaking in, or the p10/p90 swapped)."""
+    from l2g.diagnostics import SUMMARY_COLUMNS
+    base = {c: np.nan for c in SUMMARY_COLUMNS}
+    rows = [dict(base, run="L2G-DeCo", shape="all", group="all", grasps=10, share_of_object=1.0, matched=0.9,
+                 width_error_mm_median=-2.0, width_error_mm_p10=-9.0, width_error_mm_p90=3.0,
+                 axis_offset_abs_mm_median=1.5, perp_offset_mm_median=4.0),
+            dict(base, run="L2G-DeCo", shape="all", group="collide_object", grasps=3, share_of_object=0.3,
+                 matched=0.0),
+            dict(base, run="L2G-DeCo", shape="mug_1", group="all", grasps=4, share_of_object=1.0, matched=1.0,
+                 width_error_mm_median=7.0)]
+    md = R.diagnostics_markdown(pd.DataFrame(rows))
+    assert "| L2G-DeCo | all grasps | 10 | 100.0 | 90.0 | -2.0 (-9.0, +3.0) | 1.5 | 4.0 |" in md
+    assert "| L2G-DeCo | collide object | 3 | 30.0 | 0.0 | - (-, -) | - | - |" in md
+    assert "+7.0" not in md and md.count("L2G-DeCo") == 2
