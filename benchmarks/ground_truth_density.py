@@ -36,7 +36,8 @@ from l2g import metrics
 from l2g.config import load_params
 from l2g.data.annotation import annotate
 from l2g.data.layout import GPNetData
-from l2g.evaluate import HEADLINE_SYMMETRIC
+from l2g.diagnostics import load_predictions
+from l2g.evaluate import HEADLINE_SYMMETRIC, score_records
 from l2g.objects.loader import object_mass, read_obj_parts
 from l2g.sim import Status
 
@@ -87,27 +88,31 @@ def dense_positives(data: GPNetData, shapes: list[str], levels: list[int], base_
 
 def records_of(path: Path) -> list[dict]:
     """An evaluation file's predictions, one record per (object, view), in their scored order."""
-    if not path.is_file():
-        raise SystemExit(f"{path}: no such evaluation file (run the evaluate stage)")
-    d = np.load(path)
+    try:
+        d = load_predictions(path)
+    except ValueError as exc:
+        raise SystemExit(f"{exc} (run the evaluate stage)")
     keys = pd.DataFrame({"shape": d["shapes"], "view": d["views"]})
-    records = []
-    for (shape, view), idx in keys.groupby(["shape", "view"], sort=True).indices.items():
-        records.append({"shape": shape, "view": int(view), "centers": d["centers"][idx],
-                        "quaternions": d["quaternions"][idx], "sim_success": d["status"][idx] == int(Status.SUCCESS)})
-    return records
+    return [{"shape": shape, "view": int(view), "centers": d["centers"][idx], "quaternions": d["quaternions"][idx],
+             "scores": d["scores"][idx], "sim_success": d["status"][idx] == int(Status.SUCCESS)}
+            for (shape, view), idx in keys.groupby(["shape", "view"], sort=True).indices.items()]
+
+
+class DensePositives:
+    """GPNetData's ``grasps(shape)`` for the evaluation's scoring, from one level's positives."""
+
+    def __init__(self, positives: dict):
+        self.positives = positives
+
+    def grasps(self, shape: str) -> dict:
+        centers, quats, _ = self.positives[shape]
+        return {"centers": centers, "quats": quats, "success": np.ones(len(centers), bool)}
 
 
 def rescore(records: list[dict], positives: dict, pred_offset: float | None) -> pd.DataFrame:
-    rows = []
-    for r in records:
-        gt_c, gt_q, _ = positives[r["shape"]]
-        matches = metrics.match_matrix(r["centers"], r["quaternions"], gt_c, gt_q, symmetric=HEADLINE_SYMMETRIC,
-                                       pred_offset=pred_offset)
-        m = metrics.view_metrics(r["centers"], r["quaternions"], r["sim_success"], gt_c, gt_q,
-                                 empty_as_zero=False, matches=matches)
-        rows += metrics.view_rows(r["shape"], r["view"], m)
-    return metrics.summarize(pd.DataFrame(rows))
+    """The evaluation's headline scoring of ``records`` against one level's positives."""
+    rows, _ = score_records(records, DensePositives(positives), HEADLINE_SYMMETRIC, pred_offset=pred_offset)
+    return metrics.summarize(rows)
 
 
 def main() -> None:

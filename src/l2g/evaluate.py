@@ -106,14 +106,16 @@ def _positives(data: GPNetData, shape: str, cache: dict):
     return cache[shape]
 
 
-def score_records(records: list[dict], data: GPNetData, symmetric: bool = HEADLINE_SYMMETRIC
-                  ) -> tuple[pd.DataFrame, pd.DataFrame]:
+def score_records(records: list[dict], data: GPNetData, symmetric: bool = HEADLINE_SYMMETRIC,
+                  pred_offset: float | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(per-view metric rows, precision-coverage table) of simulated records, headline
-    protocol: views without a grasp are NaN (left out of the averages)."""
+    protocol: views without a grasp are NaN (left out of the averages).  ``data``: anything
+    with GPNetData's ``grasps(shape)``; ``pred_offset``: see :func:`l2g.metrics.match_matrix`."""
     rows, pc_views, positives = [], [], {}
     for r in records:
         gt_c, gt_q = _positives(data, r["shape"], positives)
-        matches = metrics.match_matrix(r["centers"], r["quaternions"], gt_c, gt_q, symmetric=symmetric)
+        matches = metrics.match_matrix(r["centers"], r["quaternions"], gt_c, gt_q, symmetric=symmetric,
+                                       pred_offset=pred_offset)
         m = metrics.view_metrics(r["centers"], r["quaternions"], r["sim_success"], gt_c, gt_q,
                                  empty_as_zero=False, matches=matches)
         rows += metrics.view_rows(r["shape"], r["view"], m)
