@@ -174,14 +174,18 @@ def _build(group: str, values: dict) -> Any:
     return cls(**{k: _check_type(f"{group}.{k}", values[k], hints[k]) for k in known})
 
 
-def load_params(path: str | Path = "params.yaml", scale: str | None = None, seed: int | None = None) -> Params:
+def load_params(path: str | Path = "params.yaml", scale: str | None = None, seed: int | None = None,
+                overrides: dict[str, Any] | None = None) -> Params:
     """Read, merge the benchmark's and the selected scale's keys into, and validate
     `params.yaml`.  ``seed`` (a train or evaluate stage's seed, one of ``seeds``)
-    replaces the file's ``seed``."""
+    replaces the file's ``seed``.  ``overrides`` maps dotted keys to values set before
+    anything is checked, as ``dvc exp run -S key=value`` would (``{"l2g.init": "kaiming"}``)."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such parameter file")
     raw = yaml.safe_load(path.read_text()) or {}
+    for key, value in (overrides or {}).items():
+        _set_dotted(raw, key, value)
     top = [*_TOP, "benchmarks", "scales", *_GROUPS]
     _check_keys("", raw, top, require_all=True)
     scale = scale or raw["scale"]
@@ -214,6 +218,18 @@ def load_params(path: str | Path = "params.yaml", scale: str | None = None, seed
     _check_l2g(params.l2g)
     _check_pretrain(params.pretrain)
     return params
+
+
+def _set_dotted(raw: dict, key: str, value: Any) -> None:
+    """Set ``a.b.c`` in the nested dict; every level but the last must exist (a typo in
+    a group's name fails here, one in a field's name in the checks that follow)."""
+    *groups, last = key.split(".")
+    node = raw
+    for i, name in enumerate(groups):
+        if not isinstance(node.get(name), dict):
+            raise ConfigError(f"override {key!r}: params.yaml has no group {'.'.join(groups[:i + 1])!r}")
+        node = node[name]
+    node[last] = value
 
 
 def _check_l2g(p: L2GParams) -> None:

@@ -15,6 +15,10 @@ its files under its own name, so several live side by side and are committed tog
 where ``<key>`` is ``<run>_seed<k>``: the run's id (a key of ``train.configurations``)
 and the seed it was trained and evaluated with (one of params.yaml's ``seeds``).
 dvc.yaml spells the same paths; tests/test_study.py checks that the two agree.
+
+Experiments outside the pipeline (``l2g.learning_curve``: other training budgets, other
+model options) keep their models, predictions and reports in a ``variants/<name>/``
+folder of the same three places, and share the benchmark's data and pretrained encoder.
 """
 from __future__ import annotations
 
@@ -31,6 +35,10 @@ def run_key(run: str, seed: int) -> str:
 class Study:
     benchmark: str
     root: Path = Path(".")
+    variant: str = ""       # "" is the pipeline's own study; else variants/<variant>/
+
+    def _own(self, base: Path) -> Path:
+        return base / "variants" / self.variant if self.variant else base
 
     @classmethod
     def of(cls, params, root: str | Path = ".") -> "Study":
@@ -51,16 +59,17 @@ class Study:
         return self.data_dir / "pretrain_shapes.npz"
 
     def predictions(self, run: str, seed: int, split: str) -> Path:
-        return self.data_dir / "eval" / f"{run_key(run, seed)}_{split}.npz"
+        return self._own(self.data_dir) / "eval" / f"{run_key(run, seed)}_{split}.npz"
 
     # ------------------------------------------------------------------ models
     @property
     def models(self) -> Path:
-        return self.root / "models" / self.benchmark
+        return self._own(self.root / "models" / self.benchmark)
 
     @property
     def encoder(self) -> Path:
-        return self.models / "deco_pretrained.pt"
+        """The benchmark's pretrained DeCo (shared by its variants)."""
+        return self.root / "models" / self.benchmark / "deco_pretrained.pt"
 
     def model(self, run: str, seed: int) -> Path:
         return self.models / f"{run_key(run, seed)}.pt"
@@ -68,7 +77,7 @@ class Study:
     # ------------------------------------------------------------------ reports
     @property
     def reports(self) -> Path:
-        return self.root / "reports" / self.benchmark
+        return self._own(self.root / "reports" / self.benchmark)
 
     @property
     def notebooks(self) -> Path:

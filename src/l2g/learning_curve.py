@@ -1,0 +1,202 @@
+"""Simulation success against training views: the study's runs trained for longer (or
+with other model options) on one benchmark, outside the pipeline.
+
+A budget of ``m`` trains ``m x train.epochs`` epochs (L2G: times ``l2g.epochs_factor``)
+of ``train.views_per_epoch`` views, and halves the learning rate every
+``m x train.lr_halve_every`` epochs, so every budget keeps the default's schedule shape
+(halved each quarter of the run).  Each (options, budget) pair is a variant of the study
+(:class:`l2g.study.Study`): its model, predictions and evaluation CSVs live under
+``variants/<name>/``, and a long training resumes from its resume file when the command
+is run again.  Budget 1 without options is the pipeline's own run: its committed
+evaluation is read, not retrained.
+
+    python -m l2g.learning_curve --benchmark gpnet --runs l2g_deco gpnet_pointnet2 --budgets 1 3 10
+    python -m l2g.learning_curve --benchmark gpnet --runs l2g_deco --budgets 1 \\
+        --set l2g.classifier_fusion=before_pool --set l2g.init=kaiming
+
+Writes ``reports/<benchmark>/learning_curve.csv`` (one row per run, options, budget and
+seed; rows of earlier invocations are kept, a repeated one is replaced) and
+``learning_curve.png``.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import yaml
+
+from l2g import metrics
+from l2g.config import ConfigError, Params, load_params, run_name
+from l2g.study import Study
+
+KEY = ["run", "options", "budget", "seed"]
+CELLS = [(m, p) for m in ("simulation_success", "rule_based_success", "coverage") for p in (10, 100)]
+SHORT = {"simulation_success": "sim", "rule_based_success": "rule", "coverage": "cov"}
+
+
+def variant_name(budget: int, options: dict) -> str:
+    """The variant's folder: ``x3``, ``x1_l2g.init-kaiming``; '' for the pipeline's own run."""
+    if budget == 1 and not options:
+        return ""
+    return "_".join([f"x{budget}", *(f"{k}-{v}" for k, v in sorted(options.items()))])
+
+
+def budget_params(params_file: str | Path, benchmark: str, budget: int, options: dict, seed: int) -> Params:
+    """params.yaml (its default scale) with the benchmark, the options and ``budget`` x
+    the training schedule."""
+    if budget < 1:
+        raise ConfigError(f"a budget is a whole multiple of the default training, >= 1; got {budget}")
+    base = load_params(params_file, scale="default", overrides={"benchmark": benchmark, **options})
+    return load_params(params_file, scale="default", seed=seed, overrides={
+        "benchmark": benchmark, **options,
+        "train.epochs": base.train.epochs * budget,
+        "train.lr_halve_every": base.train.lr_halve_every * budget})
+
+
+def curve_row(params: Params, study: Study, run: str, budget: int, options: dict) -> dict:
+    """One point of the curve from a variant's (or the pipeline's) training and test CSVs."""
+    method = params.train.configurations[run]["method"]
+    history = pd.read_csv(study.training_csv(method, run, params.seed))
+    per_view = pd.read_csv(study.evaluation_csv(run, params.seed, "test"))
+    summary = metrics.summarize(per_view)
+    last = history.iloc[-1]
+    row = {"run": run, "name": run_name(params.train.configurations[run]),
+           "options": ",".join(f"{k}={v}" for k, v in sorted(options.items())),
+           "budget": budget, "seed": params.seed, "epochs": len(history),
+           "train_views": len(history) * params.train.views_per_epoch,
+           "train_minutes": round(history["seconds"].sum() / 60, 1),
+           "final_train_total": last["train_total"]}
+    for column in ("train_centre", "train_bce", "train_grasp", "train_offset"):
+        if column in history:
+            row[f"final_{column}"] = last[column]
+    for metric, p in CELLS:
+        row[f"{SHORT[metric]}_top{p}"] = round(100 * summary.loc[metric, f"top{p}"], 2)
+    return row
+
+
+def run_point(params_file: str | Path, benchmark: str, run: str, budget: int, options: dict, seed: int,
+              root: str | Path = ".", progress: bool = True) -> dict:
+    """Train (or resume, or find trained) and evaluate one point; returns its row."""
+    from l2g.evaluate import evaluate_run
+    from l2g.train import run_configuration
+
+    params = budget_params(params_file, benchmark, budget, options, seed)
+    if run not in params.train.configurations:
+        raise ConfigError(f"unknown run {run!r}; train.configurations has {', '.join(params.train.configurations)}")
+    study = Study(params.benchmark, Path(root), variant_name(budget, options))
+    method = params.train.configurations[run]["method"]
+    if not study.data_root.is_dir():
+        raise FileNotFoundError(f"{study.data_root}: no prepared benchmark (run `dvc repro prepare` with "
+                                f"benchmark: {benchmark})")
+    model_path = study.model(run, seed)
+    csv = study.training_csv(method, run, seed)
+    if not (model_path.is_file() and csv.is_file()):
+        if not study.variant:
+            raise FileNotFoundError(f"{model_path}: the pipeline's run is not trained (dvc repro)")
+        model_path.parent.mkdir(parents=True, exist_ok=True)
+        print(f"training {run} x{budget} {options or ''} -> {model_path}", flush=True)
+        t0 = time.perf_counter()
+        _, history = run_configuration(params, run, study.data_root, study.encoder, model_path, progress=progress)
+        csv.parent.mkdir(parents=True, exist_ok=True)
+        history.to_csv(csv, index=False, float_format="%.5g")
+        print(f"trained in {time.perf_counter() - t0:.0f} s", flush=True)
+    if not study.evaluation_csv(run, seed, "test").is_file():
+        print(f"evaluating {run} x{budget} on the test split", flush=True)
+        evaluate_run(params, run, "test", study, progress=progress)
+    return curve_row(params, study, run, budget, options)
+
+
+def update_table(path: Path, rows: list[dict]) -> pd.DataFrame:
+    """Merge ``rows`` into the CSV at ``path`` (a repeated key replaces the old row)."""
+    new = pd.DataFrame(rows)
+    if path.is_file():
+        old = pd.read_csv(path, dtype={"options": str}).fillna({"options": ""})
+        merged = pd.concat([old, new]).drop_duplicates(KEY, keep="last")
+    else:
+        merged = new
+    merged = merged.sort_values(KEY).reset_index(drop=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    merged.to_csv(path, index=False, float_format="%.5g")
+    return merged
+
+
+def plot_curve(table: pd.DataFrame, thesis: dict[str, dict] | None = None):
+    """Simulation success at top 10 % and 100 % against training views, one line per run
+    and option set; the thesis' value (trained on ~98k views) as a dashed level."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for ax, p in zip(axes, (10, 100)):
+        for i, ((run, name, options), g) in enumerate(table.groupby(["run", "name", "options"], sort=True)):
+            g = g.groupby("train_views")[f"sim_top{p}"].mean().sort_index()
+            label = name + (f" ({options})" if options else "")
+            ax.plot(g.index, g.values, marker="o", color=f"C{i}", label=label)
+            if thesis and run in thesis and not options:
+                ax.axhline(thesis[run][p], color=f"C{i}", linestyle="--", linewidth=1)
+        ax.set_xscale("log")
+        ax.set_xlabel("training views seen")
+        ax.set_title(f"simulation success, top {p} % of grasps (dashed: thesis)", fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("simulation success (%)")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def thesis_values(table_5_1: Path) -> dict[str, dict]:
+    """The thesis' simulation success per run id, in percent, {run: {10: v, 100: v}}, from
+    the benchmark's report (its table_5_1.csv); {} before the report is built."""
+    if not table_5_1.is_file():
+        return {}
+    t = pd.read_csv(table_5_1)
+    t = t[(t["metric"] == "simulation_success") & (t["source"] == "thesis")]
+    return {r.run_id: {10: 100 * r.top10, 100: 100 * r.top100} for r in t.itertuples()}
+
+
+def _parse_set(items: list[str]) -> dict:
+    options = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set wants key=value, got {item!r}")
+        options[key] = yaml.safe_load(value)
+    return options
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m l2g.learning_curve", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--benchmark", default=None, help="a key of params.yaml's benchmarks (default: its benchmark)")
+    ap.add_argument("--runs", nargs="+", default=["l2g_deco", "gpnet_pointnet2"])
+    ap.add_argument("--budgets", nargs="+", type=int, default=[1, 3])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a params.yaml key to change for these runs (repeatable), e.g. l2g.init=kaiming")
+    ap.add_argument("--params", default="params.yaml")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        options = _parse_set(a.set)
+        benchmark = a.benchmark or load_params(a.params).benchmark
+        rows = []
+        for run in a.runs:
+            for budget in a.budgets:
+                rows.append(run_point(a.params, benchmark, run, budget, options, a.seed, progress=not a.no_progress))
+                update_table(Study(benchmark).reports / "learning_curve.csv", rows)
+    except (ConfigError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    reports = Study(benchmark).reports
+    table = update_table(reports / "learning_curve.csv", rows)
+    fig = plot_curve(table, thesis_values(reports / "table_5_1.csv"))
+    fig.savefig(reports / "figures" / "learning_curve.png", dpi=120)
+    cols = ["name", "options", "budget", "train_views", "train_minutes", "sim_top10", "sim_top100",
+            "rule_top10", "cov_top100"]
+    print(table[cols].to_string(index=False))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
