@@ -81,7 +81,7 @@ def run_point(params_file: str | Path, benchmark: str, run: str, budget: int, op
               root: str | Path = ".", progress: bool = True) -> dict:
     """Train (or resume, or find trained) and evaluate one point; returns its row."""
     from l2g.evaluate import evaluate_run
-    from l2g.train import run_configuration
+    from l2g.train import load_model, run_configuration
 
     params = budget_params(params_file, benchmark, budget, options, seed)
     if run not in params.train.configurations:
@@ -96,13 +96,17 @@ def run_point(params_file: str | Path, benchmark: str, run: str, budget: int, op
     if not (model_path.is_file() and csv.is_file()):
         if not study.variant:
             raise FileNotFoundError(f"{model_path}: the pipeline's run is not trained (dvc repro)")
-        model_path.parent.mkdir(parents=True, exist_ok=True)
-        print(f"training {run} x{budget} {options or ''} -> {model_path}", flush=True)
-        t0 = time.perf_counter()
-        _, history = run_configuration(params, run, study.data_root, study.encoder, model_path, progress=progress)
+        if model_path.is_file():    # trained, stopped before its CSV was written
+            history = pd.DataFrame(load_model(model_path)[1]["history"])
+        else:
+            model_path.parent.mkdir(parents=True, exist_ok=True)
+            print(f"training {run} x{budget} {options or ''} -> {model_path}", flush=True)
+            t0 = time.perf_counter()
+            _, history = run_configuration(params, run, study.data_root, study.encoder, model_path,
+                                           progress=progress)
+            print(f"trained in {time.perf_counter() - t0:.0f} s", flush=True)
         csv.parent.mkdir(parents=True, exist_ok=True)
         history.to_csv(csv, index=False, float_format="%.5g")
-        print(f"trained in {time.perf_counter() - t0:.0f} s", flush=True)
     if not study.evaluation_csv(run, seed, "test").is_file():
         print(f"evaluating {run} x{budget} on the test split", flush=True)
         evaluate_run(params, run, "test", study, progress=progress)
