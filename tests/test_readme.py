@@ -4,6 +4,7 @@ import re
 import subprocess
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from l2g import readme
@@ -73,3 +74,29 @@ def test_the_index_leads_with_the_thesis_benchmark_and_links_each_report(tmp_pat
     assert readme.lead_benchmark(tmp_path) == "gpnet"
     (tmp_path / "gpnet" / "table_5_1.csv").unlink()
     assert readme.lead_benchmark(tmp_path) == "procedural" and "## `gpnet`" not in readme.index_page(tmp_path)
+
+
+def test_the_index_sets_the_benchmarks_side_by_side_cell_by_cell(tmp_path):
+    """Between the benchmarks: each run's headline cells and each claim's verdict, one
+    column per benchmark, from that benchmark's own report (a changed cell shows only in
+    its column); with a single benchmark there is no such section."""
+    lead = ROOT / "reports" / readme.lead_benchmark(ROOT / "reports")
+    for name in ("gpnet", "procedural"):
+        (tmp_path / name).mkdir()
+        for f in ("table_5_1.csv", "claims.csv"):
+            (tmp_path / name / f).write_text((lead / f).read_text())
+    t51 = pd.read_csv(tmp_path / "procedural" / "table_5_1.csv")
+    hit = (t51["run"] == "L2G-DeCo") & (t51["metric"] == "simulation_success") & (t51["source"] == "ours")
+    t51.loc[hit, "top10"] = 0.123
+    t51.to_csv(tmp_path / "procedural" / "table_5_1.csv", index=False)
+    claims = pd.read_csv(tmp_path / "procedural" / "claims.csv")
+    claims.loc[claims["claim"] == "speed", "verdict"] = "does not hold"
+    claims.to_csv(tmp_path / "procedural" / "claims.csv", index=False)
+    section = readme.index_page(tmp_path).split("## Between the benchmarks")[1]
+    ours = pd.read_csv(lead / "table_5_1.csv").query("source == 'ours' and run == 'L2G-DeCo' and "
+                                                     "metric == 'simulation_success'")["top10"].iloc[0]
+    assert f"| L2G-DeCo, simulation success, 10 % | {100 * ours:.1f} | 12.3 |" in section
+    speed = pd.read_csv(lead / "claims.csv").query("claim == 'speed'")
+    assert f"| {speed['text'].iloc[0]} | {speed['verdict'].iloc[0]} | does not hold |" in section
+    (tmp_path / "procedural" / "table_5_1.csv").unlink()
+    assert "Between the benchmarks" not in readme.index_page(tmp_path)

@@ -142,36 +142,44 @@ def test_check_release_names_what_differs_and_the_command_line(tmp_path, capsys)
     assert "not found" in capsys.readouterr().err
 
 
-def _lock() -> dict:
-    path = REPO / "dvc.lock"
-    return yaml.safe_load(path.read_text())["stages"] if path.is_file() else {}
+def _locks() -> dict[str, dict]:
+    """Each lock file's stages: dvc.lock (the benchmark last run here) and the copy each
+    other benchmark's committed report keeps of the dvc.lock that made it."""
+    paths = [REPO / "dvc.lock", *sorted(REPO.glob("reports/*/dvc.lock"))]
+    return {str(p.relative_to(REPO)): yaml.safe_load(p.read_text())["stages"] for p in paths if p.is_file()}
 
 
 def _md5_of(entries, path):
     return next((e["md5"] for e in entries or [] if e["path"] == path), None)
 
 
-def test_shipped_checkpoints_are_what_dvc_lock_says_the_pipeline_trained():
-    """release/<benchmark>/<run>.pt is the output dvc.lock records for its `release@<run>`
-    stage, made from the very models/<benchmark>/<run>_seed<k>.pt that dvc.lock records as
-    the output of its training stage (for the benchmark dvc.lock was last run on)."""
-    stages = _lock()
+@pytest.mark.parametrize("lock", list(_locks()) or ["dvc.lock"])
+def test_shipped_checkpoints_are_what_dvc_lock_says_the_pipeline_trained(lock):
+    """release/<benchmark>/<run>.pt is the output the lock records for its `release@<run>`
+    stage, made from the very models/<benchmark>/<run>_seed<k>.pt that the lock records as
+    the output of its training stage."""
+    stages = _locks().get(lock, {})
     released = {model: v for model, v in RELEASED.items()
                 if v[2] in stages and _md5_of(stages[v[2]]["outs"], v[0])}
     if not released:
-        pytest.skip("dvc.lock has no `release@<run>` stage yet (run `dvc repro release`)")
+        pytest.skip(f"{lock} has no `release@<run>` stage yet (run `dvc repro release`)")
     for model, (shipped, trainer, releaser) in released.items():
         stage = stages[releaser]
         assert (REPO / shipped).is_file(), f"{shipped} is missing: `git checkout -- {shipped}`"
         assert md5(REPO / shipped) == _md5_of(stage["outs"], shipped), \
-            f"{shipped} is not the file dvc.lock's release stage wrote: run `dvc repro release`"
-        assert trainer in stages, f"dvc.lock has no {trainer}"
+            f"{shipped} is not the file {lock}'s release stage wrote: run `dvc repro release`"
+        assert trainer in stages, f"{lock} has no {trainer}"
         assert _md5_of(stage["deps"], model) == _md5_of(stages[trainer]["outs"], model), \
             f"{shipped} was released from another {model} than {trainer} trained: run `dvc repro release`"
         # Where the trained model is here (after `dvc repro`), compare the contents too.
         local = REPO / model
         if local.is_file() and md5(local) == _md5_of(stages[trainer]["outs"], model):
             assert release.check_release(local, REPO / shipped) == []
+    if lock != "dvc.lock":      # a report's lock: the report it sits in is the one it made
+        benchmark = Path(lock).parent.name
+        table = f"reports/{benchmark}/table_5_1.csv"
+        assert md5(REPO / table) == _md5_of(stages["report"]["outs"], table), \
+            f"{table} is not what {lock}'s report stage wrote"
 
 
 def test_shipped_checkpoints_load_and_predict_on_the_example():

@@ -70,6 +70,31 @@ def benchmarks(reports_root: str | Path) -> list[str]:
     return [b for b in LEAD if b in found] + [b for b in found if b not in LEAD]
 
 
+def comparison(reports_root: str | Path, names: list[str]) -> str:
+    """The benchmarks side by side: each run's headline cells and each claim's verdict on
+    every benchmark (the first column is the lead's)."""
+    root = Path(reports_root)
+    cells = {n: pd.read_csv(root / n / "table_5_1.csv").query("source == 'ours'").set_index(["run", "metric"])
+             for n in names}
+    runs = list(dict.fromkeys(r for n in names for r in cells[n].index.get_level_values("run")))
+    rows = []
+    for run in runs:
+        for metric, col in HEADLINE_CELLS:
+            label = f"{run}, {metric.replace('_', ' ')}, {col.removeprefix('top')} %"
+            rows.append([label, *(pct(cells[n].loc[(run, metric), col]) if (run, metric) in cells[n].index else ""
+                                  for n in names)])
+    verdicts = {n: pd.read_csv(root / n / "claims.csv") for n in names}
+    claim_rows = []
+    for claim, text in verdicts[names[0]].drop_duplicates("claim")[["claim", "text"]].itertuples(index=False):
+        claim_rows.append([text, *(next(iter(verdicts[n].loc[verdicts[n]["claim"] == claim, "verdict"]), "")
+                                   for n in names)])
+    header = [f"`{n}`" for n in names]
+    return ("## Between the benchmarks\n\n"
+            "The same code, scale and seed on each; only the objects differ (above). Table 5.1, ours (%):\n\n"
+            + markdown_table(["run, metric, top k %", *header], rows).rstrip("\n") + "\n\nThe verdicts:\n\n"
+            + markdown_table(["claim", *header], claim_rows).rstrip("\n") + "\n")
+
+
 def index_page(reports_root: str | Path = "reports") -> str:
     """reports/tables.md: every benchmark's headline and verdicts, the thesis' benchmark first."""
     names = benchmarks(reports_root)
@@ -82,6 +107,8 @@ def index_page(reports_root: str | Path = "reports") -> str:
         block = answer_block(Path(reports_root) / name).removeprefix(BEGIN + "\n").removesuffix(END)
         parts += [f"## `{name}`\n", DESCRIPTIONS.get(name, f"A user's benchmark, `{name}`.") + "\n",
                   f"Full report: [`{name}/tables.md`]({name}/tables.md); figures: `{name}/figures/`.\n", block]
+    if len(names) > 1:
+        parts.append(comparison(reports_root, names))
     return "\n".join(parts)
 
 
