@@ -33,6 +33,9 @@ from l2g.config import ConfigError, Params, load_params, run_name
 from l2g.study import Study
 
 KEY = ["run", "options", "budget", "seed"]
+#: The original L2G's training: 500 epochs of its ~196 training shapes, one view each
+#: (antoalli/L2G's log), about 98k views.
+ORIGINAL_VIEWS = 98_000
 CELLS = [(m, p) for m in ("simulation_success", "rule_based_success", "coverage") for p in (10, 100)]
 SHORT = {"simulation_success": "sim", "rule_based_success": "rule", "coverage": "cov"}
 
@@ -140,8 +143,13 @@ def plot_curve(table: pd.DataFrame, thesis: dict[str, dict] | None = None):
             ax.plot(g.index, g.values, marker="o", color=f"C{i}", label=label)
             if thesis and run in thesis and not options:
                 ax.axhline(thesis[run][p], color=f"C{i}", linestyle="--", linewidth=1)
+        ax.axvline(ORIGINAL_VIEWS, color="0.5", linestyle=":", linewidth=1)
+        ax.text(ORIGINAL_VIEWS, ax.get_ylim()[0], " the original L2G's\n training", fontsize=7, color="0.4",
+                va="bottom", ha="right")
         ax.set_xscale("log")
-        ax.set_xlabel("training views seen")
+        ax.set_xlim(500, 2 * ORIGINAL_VIEWS)
+        ax.xaxis.set_major_formatter(lambda v, _: f"{v / 1000:g}k")
+        ax.set_xlabel("training views seen (log scale)")
         ax.set_title(f"simulation success, top {p} % of grasps (dashed: thesis)", fontsize=9)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("simulation success (%)")
