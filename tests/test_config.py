@@ -115,3 +115,12 @@ def test_seeds_and_a_stage_seed(tmp_path):
         path = write(tmp_path, lambda r: r.update(seeds=bad))
         with pytest.raises(ConfigError, match="seeds"):
             load_params(path)
+
+
+def test_overrides_set_dotted_keys_and_a_typo_in_either_part_fails_naming_it():
+    p = load_params(ROOT / "params.yaml", overrides={"l2g.init": "kaiming", "train.epochs": 5, "benchmark": "gpnet"})
+    assert (p.l2g.init, p.train.epochs, p.benchmark) == ("kaiming", 5, "gpnet")
+    with pytest.raises(ConfigError, match="no group 'l2gg'"):
+        load_params(ROOT / "params.yaml", overrides={"l2gg.init": "kaiming"})
+    with pytest.raises(ConfigError, match="l2g.inti"):
+        load_params(ROOT / "params.yaml", overrides={"l2g.inti": "kaiming"})

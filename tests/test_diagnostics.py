@@ -207,3 +207,27 @@ def test_command_line(bench, tmp_path, monkeypatch, capsys):
     (tmp_path / "bad.npz").write_bytes(b"not a zip")
     assert D.main(["--data", str(root), "--eval", str(tmp_path / "bad.npz"), "--out", str(out)]) == 2
     assert "not a readable .npz" in capsys.readouterr().err
+
+
+def test_a_variant_sits_beside_the_run_of_the_same_name_and_a_clash_is_refused(bench, tmp_path, monkeypatch,
+                                                                               capsys):
+    """A learning-curve variant's evaluation has the pipeline run's file name; both are
+    written, each under its own name, and two files that would share a CSV are refused."""
+    root, cyl = bench
+    monkeypatch.chdir(tmp_path)
+    own, variant = tmp_path / "eval", tmp_path / "variants" / "x3" / "eval"
+    for folder in (own, variant):
+        folder.mkdir(parents=True)
+        np.savez(folder / "l2g_deco_seed0_test.npz", **_cases(cyl))
+    out = tmp_path / "diag"
+    assert D.main(["--data", str(root), "--eval", str(own / "l2g_deco_seed0_test.npz"),
+                   "--eval", str(variant / "l2g_deco_seed0_test.npz"), "--out", str(out), "--no-progress"]) == 0
+    assert "l2g_deco (seed 0, test), variant x3: 11 grasps" in capsys.readouterr().out
+    assert (out / "l2g_deco_seed0_test.csv").is_file() and (out / "x3_l2g_deco_seed0_test.csv").is_file()
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    np.savez(other / "l2g_deco_seed0_test.npz", **_cases(cyl))
+    assert D.main(["--data", str(root), "--eval", str(own / "l2g_deco_seed0_test.npz"),
+                   "--eval", str(other / "l2g_deco_seed0_test.npz"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: two evaluation files would both write l2g_deco_seed0_test.csv") and err.count("\n") == 1

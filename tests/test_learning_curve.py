@@ -23,10 +23,20 @@ def test_a_budget_multiplies_the_epochs_and_the_halving_interval_and_options_rea
     assert LC.budget_params(PARAMS, "gpnet", 1, {}, seed=0).train.epochs == base.train.epochs
     with pytest.raises(ConfigError, match="budget"):
         LC.budget_params(PARAMS, "gpnet", 0, {}, seed=0)
-    with pytest.raises(ConfigError, match="no group 'l2gg'"):
+    with pytest.raises(ConfigError, match="l2gg.init"):
         LC.budget_params(PARAMS, "gpnet", 1, {"l2gg.init": "kaiming"}, seed=0)
     with pytest.raises(ConfigError, match="init"):
         LC.budget_params(PARAMS, "gpnet", 1, {"l2g.init": "xavier"}, seed=0)
+
+
+@pytest.mark.parametrize("key, value, why", [
+    ("scale", "smoke", "only"), ("prepare.n_train", 10, "only"), ("pretrain.deco_local_conv", "gpdnet", "only"),
+    ("train.epochs", 24, "schedule"), ("train.l2g_runs", "x", "schedule"),
+    ("l2g.init", "../../x", "letters"), ("l2g.init", "a b", "letters")])
+def test_an_option_the_curve_cannot_honour_is_refused_naming_it(key, value, why):
+    with pytest.raises(ConfigError, match=why) as info:
+        LC.variant_name(1, {key: value})
+    assert key in str(info.value)
 
 
 def test_each_variant_has_its_own_models_and_reports_and_shares_the_data_and_encoder():
@@ -42,14 +52,17 @@ def test_each_variant_has_its_own_models_and_reports_and_shares_the_data_and_enc
     assert own.model("l2g_deco", 0) == Path("models/gpnet/l2g_deco_seed0.pt")
 
 
-def _write_run(study: Study, method: str, run: str, epochs: int, success: float):
-    history = pd.DataFrame({"epoch": range(1, epochs + 1), "seconds": [30.0] * epochs,
+def _write_run(study: Study, method: str, run: str, epochs: int, success: float, history: bool = True):
+    history_frame = pd.DataFrame({"epoch": range(1, epochs + 1), "seconds": [30.0] * epochs,
                             "train_total": [1.0] * epochs, "train_bce": [0.5] * epochs})
     per_view = pd.DataFrame([{"shape": s, "view": v, "metric": m, "top10": success, "top30": success,
                               "top50": success, "top100": success / 2}
                              for s in ("a", "b") for v in (0, 1)
                              for m in ("rule_based_success", "simulation_success", "coverage")])
-    for path, frame in ((study.training_csv(method, run, 0), history), (study.evaluation_csv(run, 0, "test"), per_view)):
+    files = [(study.evaluation_csv(run, 0, "test"), per_view)]
+    if history:
+        files.append((study.training_csv(method, run, 0), history_frame))
+    for path, frame in files:
         path.parent.mkdir(parents=True, exist_ok=True)
         frame.to_csv(path, index=False)
 
@@ -79,3 +92,72 @@ def test_a_missing_pipeline_run_or_a_bad_option_is_one_line_of_error(tmp_path, c
     assert len(err) == 1 and "l2g_deco_seed0.pt" in err[0] and "dvc repro" in err[0]
     assert LC.main(["--params", str(PARAMS), "--benchmark", "gpnet", "--set", "l2g.init"]) == 2
     assert "key=value" in capsys.readouterr().err
+
+
+def _fake_training(monkeypatch, calls: list):
+    """run_configuration / load_model / evaluate_run stand-ins: the history and files a
+    real training and evaluation leave, counted."""
+    import l2g.evaluate
+    import l2g.train
+
+    def history(params, method="l2g"):
+        n = params.train.epochs * (params.l2g.epochs_factor if method == "l2g" else 1)
+        return pd.DataFrame({"epoch": range(1, n + 1), "lr": params.train.lr, "seconds": 6.0,
+                             "train_total": 1.0})
+
+    class Model:
+        config = {"init": "kaiming", "classifier_fusion": "before_pool"}
+
+    def run_configuration(params, run, data_root, encoder, checkpoint, progress=True):
+        calls.append(("train", Path(checkpoint).parent.name))
+        Path(checkpoint).write_bytes(b"model")
+        trained[str(checkpoint)] = history(params)
+        return None, trained[str(checkpoint)]
+
+    def load_model(path):
+        return Model(), {"history": trained[str(path)].to_dict("records")}
+
+    def evaluate_run(params, run, split, study, progress=True):
+        calls.append(("evaluate", study.variant))
+        _write_run(study, "l2g", run, epochs=1, success=0.5, history=False)     # the per-view CSV
+        study.predictions(run, params.seed, split).parent.mkdir(parents=True, exist_ok=True)
+        study.predictions(run, params.seed, split).write_bytes(b"npz")
+
+    trained = {}
+    monkeypatch.setattr(l2g.train, "run_configuration", run_configuration)
+    monkeypatch.setattr(l2g.train, "load_model", load_model)
+    monkeypatch.setattr(l2g.evaluate, "evaluate_run", evaluate_run)
+    return trained, history
+
+
+def test_a_point_is_trained_and_evaluated_once_then_read_and_a_changed_schedule_is_refused(tmp_path, monkeypatch):
+    calls = []
+    trained, history = _fake_training(monkeypatch, calls)
+    (tmp_path / "data" / "gpnet" / "benchmark").mkdir(parents=True)
+    options = {"l2g.init": "kaiming"}
+    row = LC.run_point(PARAMS, "gpnet", "l2g_deco", 2, options, 0, root=tmp_path, progress=False)
+    assert calls == [("train", "x2_l2g.init-kaiming"), ("evaluate", "x2_l2g.init-kaiming")]
+    base = load_params(PARAMS, scale="default")
+    assert row["epochs"] == 2 * base.train.epochs * base.l2g.epochs_factor and row["options"] == "l2g.init=kaiming"
+    assert row["sim_top10"] == 50.0
+
+    # Stopped after training, before its CSV: the history comes from the checkpoint.
+    x2 = Study("gpnet", tmp_path, "x2_l2g.init-kaiming")
+    x2.training_csv("l2g", "l2g_deco", 0).unlink()
+    again = LC.run_point(PARAMS, "gpnet", "l2g_deco", 2, options, 0, root=tmp_path, progress=False)
+    assert len(calls) == 2 and again == row
+
+    # The same folder, trained with another model option or schedule, is refused.
+    with pytest.raises(ConfigError, match="init 'kaiming', not 'torch'"):
+        LC.check_trained(LC.budget_params(PARAMS, "gpnet", 2, {"l2g.init": "torch"}, 0), "l2g",
+                         history(LC.budget_params(PARAMS, "gpnet", 2, {}, 0)), {"init": "kaiming"},
+                         {"l2g.init": "torch"}, Path("m.pt"))
+    params3 = LC.budget_params(PARAMS, "gpnet", 3, options, 0)
+    with pytest.raises(ConfigError, match="epochs, not"):
+        LC.check_trained(params3, "l2g", history(LC.budget_params(PARAMS, "gpnet", 2, options, 0)), {},
+                         options, Path("m.pt"))
+
+    # The pipeline's own run is never trained or evaluated here.
+    with pytest.raises(FileNotFoundError, match="dvc repro"):
+        LC.run_point(PARAMS, "gpnet", "l2g_deco", 1, {}, 0, root=tmp_path, progress=False)
+    assert len(calls) == 2

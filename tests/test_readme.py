@@ -90,13 +90,16 @@ def test_the_index_sets_the_benchmarks_side_by_side_cell_by_cell(tmp_path):
     t51.loc[hit, "top10"] = 0.123
     t51.to_csv(tmp_path / "procedural" / "table_5_1.csv", index=False)
     claims = pd.read_csv(tmp_path / "procedural" / "claims.csv")
-    claims.loc[claims["claim"] == "speed", "verdict"] = "does not hold"
+    speed = claims["claim"] == "speed"       # the verdict follows from the interval, not a column
+    claims.loc[speed, ["estimate", "ci_low", "ci_high"]] = [5.0, 4.0, 6.0]
+    claims.loc[speed, "verdict"] = "holds"   # a stale column is not what the page shows
     claims.to_csv(tmp_path / "procedural" / "claims.csv", index=False)
     section = readme.index_page(tmp_path).split("## Between the benchmarks")[1]
     ours = pd.read_csv(lead / "table_5_1.csv").query("source == 'ours' and run == 'L2G-DeCo' and "
                                                      "metric == 'simulation_success'")["top10"].iloc[0]
     assert f"| L2G-DeCo, simulation success, 10 % | {100 * ours:.1f} | 12.3 |" in section
-    speed = pd.read_csv(lead / "claims.csv").query("claim == 'speed'")
-    assert f"| {speed['text'].iloc[0]} | {speed['verdict'].iloc[0]} | does not hold |" in section
+    from l2g.claims import claims_from_table
+    speed = next(c for c in claims_from_table(pd.read_csv(lead / "claims.csv")) if c.key == "speed")
+    assert f"| {speed.text} | {speed.verdict} | does not hold |" in section
     (tmp_path / "procedural" / "table_5_1.csv").unlink()
     assert "Between the benchmarks" not in readme.index_page(tmp_path)

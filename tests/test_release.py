@@ -175,11 +175,24 @@ def test_shipped_checkpoints_are_what_dvc_lock_says_the_pipeline_trained(lock):
         local = REPO / model
         if local.is_file() and md5(local) == _md5_of(stages[trainer]["outs"], model):
             assert release.check_release(local, REPO / shipped) == []
-    if lock != "dvc.lock":      # a report's lock: the report it sits in is the one it made
-        benchmark = Path(lock).parent.name
-        table = f"reports/{benchmark}/table_5_1.csv"
-        assert md5(REPO / table) == _md5_of(stages["report"]["outs"], table), \
-            f"{table} is not what {lock}'s report stage wrote"
+
+
+@pytest.mark.parametrize("lock", [lock for lock in _locks() if lock != "dvc.lock"] or ["reports/none/dvc.lock"])
+def test_a_committed_reports_lock_is_the_run_that_wrote_that_report(lock):
+    """reports/<benchmark>/dvc.lock (another benchmark's run, kept beside its report):
+    every file its report stage wrote is the committed one, byte for byte, and its
+    folders hold as many files as it wrote."""
+    stages = _locks().get(lock, {})
+    if "report" not in stages:
+        pytest.skip(f"{lock}: no report stage (no other benchmark's report is committed)")
+    files = [o for o in stages["report"]["outs"] if not o["md5"].endswith(".dir")]
+    assert files, f"{lock}: its report stage lists no file"
+    for out in files:
+        assert (REPO / out["path"]).is_file(), f"{out['path']} is missing"
+        assert md5(REPO / out["path"]) == out["md5"], f"{out['path']} is not what {lock}'s report stage wrote"
+    for out in (o for o in stages["report"]["outs"] if o["md5"].endswith(".dir") and "nfiles" in o):
+        found = sum(1 for f in (REPO / out["path"]).rglob("*") if f.is_file())
+        assert found == out["nfiles"], f"{out['path']} holds {found} files, its report stage wrote {out['nfiles']}"
 
 
 def test_shipped_checkpoints_load_and_predict_on_the_example():

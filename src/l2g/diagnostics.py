@@ -309,6 +309,25 @@ def display_name(eval_path, configurations: dict | None = None) -> str:
     return name if seed is None else f"{name} (seed {seed}, {split})"
 
 
+def eval_labels(eval_paths: list[Path], configurations: dict | None = None) -> list[tuple[str, str]]:
+    """(display name, output stem) per evaluation file.  A learning-curve variant's file
+    (``.../variants/<name>/eval/<key>_<split>.npz``, l2g.study) carries its variant's name
+    in both, so it sits beside the pipeline's run of the same key; two files that would
+    still share an output raise ``ValueError``."""
+    labels = []
+    for path in map(Path, eval_paths):
+        name, stem = display_name(path, configurations), path.name.removesuffix(".npz")
+        if path.parent.name == "eval" and path.parent.parent.parent.name == "variants":
+            variant = path.parent.parent.name
+            name, stem = f"{name}, variant {variant}", f"{variant}_{stem}"
+        labels.append((name, stem))
+    stems = [stem for _, stem in labels]
+    repeated = sorted({s for s in stems if stems.count(s) > 1})
+    if repeated:
+        raise ValueError(f"two evaluation files would both write {repeated[0]}.csv; give one file another name")
+    return labels
+
+
 #: Outcome colours of the figure (success green, collisions red / orange, the rest grey).
 COLORS = {"success": "tab:green", "collide_object": "tab:red", "collide_ground": "tab:orange",
           "other_failure": "0.6"}
@@ -404,11 +423,10 @@ def main(argv: list[str] | None = None) -> int:
         configurations = _configurations(args.params)
         errors_by_run = {}
         args.out.mkdir(parents=True, exist_ok=True)
-        for path in args.evals:
-            name = display_name(path, configurations)
+        for path, (name, stem) in zip(args.evals, eval_labels(args.evals, configurations)):
             errors = grasp_errors(load_predictions(path), data, progress=not args.no_progress, desc=name)
             summary = summarize_errors(errors, name)
-            csv = args.out / f"{path.name.removesuffix('.npz')}.csv"
+            csv = args.out / f"{stem}.csv"
             summary.to_csv(csv, index=False, float_format="%.5g")
             errors_by_run[name] = errors
             print(f"{summary_line(name, summary)} -> {csv}")

@@ -8,7 +8,7 @@ of ``train.views_per_epoch`` views, and halves the learning rate every
 (:class:`l2g.study.Study`): its model, predictions and evaluation CSVs live under
 ``variants/<name>/``, and a long training resumes from its resume file when the command
 is run again.  Budget 1 without options is the pipeline's own run: its committed
-evaluation is read, not retrained.
+model and evaluation are read (``dvc repro`` makes them), never trained or written here.
 
     python -m l2g.learning_curve --benchmark gpnet --runs l2g_deco gpnet_pointnet2 --budgets 1 3 10
     python -m l2g.learning_curve --benchmark gpnet --runs l2g_deco --budgets 1 \\
@@ -16,15 +16,18 @@ evaluation is read, not retrained.
 
 Writes ``reports/<benchmark>/learning_curve.csv`` (one row per run, options, budget and
 seed; rows of earlier invocations are kept, a repeated one is replaced) and
-``learning_curve.png``.
+``reports/<benchmark>/learning_curve.png``.  A finished point is reused only when it was
+trained as asked (epochs, first learning rate, model options); otherwise it is refused.
 """
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import yaml
 
@@ -40,8 +43,28 @@ CELLS = [(m, p) for m in ("simulation_success", "rule_based_success", "coverage"
 SHORT = {"simulation_success": "sim", "rule_based_success": "rule", "coverage": "cov"}
 
 
+#: What ``--set`` may change: how a run is trained and built.  The schedule is the
+#: budget's; the data, DeCo's pretraining and the evaluation are the benchmark's own.
+OPTION_GROUPS = ("train.", "l2g.", "gpnet.")
+FIXED_OPTIONS = ("train.epochs", "train.lr_halve_every", "train.l2g_runs", "train.gpnet_runs")
+_SAFE_VALUE = re.compile(r"[A-Za-z0-9_.+-]+")
+
+
+def check_options(options: dict) -> None:
+    """Refuse an option the curve cannot honour (``ConfigError``, naming it)."""
+    for key, value in options.items():
+        if not key.startswith(OPTION_GROUPS) or key in FIXED_OPTIONS:
+            raise ConfigError(f"--set {key}: a learning-curve point may change keys under "
+                              f"{', '.join(g.rstrip('.') for g in OPTION_GROUPS)} only, not the schedule "
+                              f"({', '.join(FIXED_OPTIONS)}), the data, DeCo's pretraining or the evaluation")
+        if not _SAFE_VALUE.fullmatch(str(value)):
+            raise ConfigError(f"--set {key}={value!r}: a value names a folder, so it may hold only letters, "
+                              "digits and _.+- (write 0.0001, not 1e-4)")
+
+
 def variant_name(budget: int, options: dict) -> str:
     """The variant's folder: ``x3``, ``x1_l2g.init-kaiming``; '' for the pipeline's own run."""
+    check_options(options)
     if budget == 1 and not options:
         return ""
     return "_".join([f"x{budget}", *(f"{k}-{v}" for k, v in sorted(options.items()))])
@@ -52,6 +75,7 @@ def budget_params(params_file: str | Path, benchmark: str, budget: int, options:
     the training schedule."""
     if budget < 1:
         raise ConfigError(f"a budget is a whole multiple of the default training, >= 1; got {budget}")
+    check_options(options)
     base = load_params(params_file, scale="default", overrides={"benchmark": benchmark, **options})
     return load_params(params_file, scale="default", seed=seed, overrides={
         "benchmark": benchmark, **options,
@@ -80,6 +104,27 @@ def curve_row(params: Params, study: Study, run: str, budget: int, options: dict
     return row
 
 
+def check_trained(params: Params, method: str, history: pd.DataFrame, model_config: dict,
+                  options: dict, where: Path) -> None:
+    """Refuse a finished training that is not this point's: another number of epochs,
+    another first learning rate, or a model option other than asked (``ConfigError``)."""
+    from l2g.train import epochs_factor
+
+    epochs = params.train.epochs * epochs_factor(params, method)
+    problems = []
+    if len(history) != epochs:
+        problems.append(f"{len(history)} epochs, not {epochs}")
+    if "lr" in history and not np.isclose(history["lr"].iloc[0], params.train.lr):
+        problems.append(f"learning rate {history['lr'].iloc[0]:g}, not {params.train.lr:g}")
+    for key, value in options.items():
+        group, _, field = key.partition(".")
+        if group == method and field in model_config and model_config[field] != value:
+            problems.append(f"{field} {model_config[field]!r}, not {value!r}")
+    if problems:
+        raise ConfigError(f"{where} was trained otherwise ({'; '.join(problems)}): params.yaml has changed "
+                          "since; move that folder aside to train this point again")
+
+
 def run_point(params_file: str | Path, benchmark: str, run: str, budget: int, options: dict, seed: int,
               root: str | Path = ".", progress: bool = True) -> dict:
     """Train (or resume, or find trained) and evaluate one point; returns its row."""
@@ -96,21 +141,26 @@ def run_point(params_file: str | Path, benchmark: str, run: str, budget: int, op
                                 f"benchmark: {benchmark})")
     model_path = study.model(run, seed)
     csv = study.training_csv(method, run, seed)
-    if not (model_path.is_file() and csv.is_file()):
-        if not study.variant:
-            raise FileNotFoundError(f"{model_path}: the pipeline's run is not trained (dvc repro)")
-        if model_path.is_file():    # trained, stopped before its CSV was written
-            history = pd.DataFrame(load_model(model_path)[1]["history"])
-        else:
-            model_path.parent.mkdir(parents=True, exist_ok=True)
-            print(f"training {run} x{budget} {options or ''} -> {model_path}", flush=True)
-            t0 = time.perf_counter()
-            _, history = run_configuration(params, run, study.data_root, study.encoder, model_path,
-                                           progress=progress)
-            print(f"trained in {time.perf_counter() - t0:.0f} s", flush=True)
+    done = model_path.is_file() and csv.is_file() and study.predictions(run, seed, "test").is_file()
+    if not study.variant and not done:     # the pipeline's own files are DVC's to write
+        raise FileNotFoundError(f"{model_path}, its training CSV or its test evaluation is missing: run "
+                                f"`dvc repro` with benchmark: {benchmark} first")
+    if model_path.is_file():
+        model, extra = load_model(model_path)
+        history = pd.read_csv(csv) if csv.is_file() else pd.DataFrame(extra["history"])
+        check_trained(params, method, history, dict(getattr(model, "config", {})), options, model_path)
+        del model
+    else:
+        model_path.parent.mkdir(parents=True, exist_ok=True)
+        print(f"training {run} x{budget} {options or ''} -> {model_path}", flush=True)
+        t0 = time.perf_counter()
+        _, history = run_configuration(params, run, study.data_root, study.encoder, model_path, progress=progress)
+        print(f"trained in {time.perf_counter() - t0:.0f} s", flush=True)
+    if not csv.is_file():
         csv.parent.mkdir(parents=True, exist_ok=True)
         history.to_csv(csv, index=False, float_format="%.5g")
-    if not study.evaluation_csv(run, seed, "test").is_file():
+    # The evaluation writes its .npz last: without it, it did not finish.
+    if not study.predictions(run, seed, "test").is_file():
         print(f"evaluating {run} x{budget} on the test split", flush=True)
         evaluate_run(params, run, "test", study, progress=progress)
     return curve_row(params, study, run, budget, options)
@@ -147,7 +197,7 @@ def plot_curve(table: pd.DataFrame, thesis: dict[str, dict] | None = None):
         ax.text(ORIGINAL_VIEWS, ax.get_ylim()[0], " the original L2G's\n training", fontsize=7, color="0.4",
                 va="bottom", ha="right")
         ax.set_xscale("log")
-        ax.set_xlim(500, 2 * ORIGINAL_VIEWS)
+        ax.set_xlim(min(500, table["train_views"].min() / 2), max(2 * ORIGINAL_VIEWS, table["train_views"].max() * 2))
         ax.xaxis.set_major_formatter(lambda v, _: f"{v / 1000:g}k")
         ax.set_xlabel("training views seen (log scale)")
         ax.set_title(f"simulation success, top {p} % of grasps (dashed: thesis)", fontsize=9)
@@ -185,7 +235,8 @@ def main(argv=None) -> int:
     ap.add_argument("--budgets", nargs="+", type=int, default=[1, 3])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="a params.yaml key to change for these runs (repeatable), e.g. l2g.init=kaiming")
+                    help="a train., l2g. or gpnet. key of params.yaml to change for these runs (repeatable), "
+                         "e.g. l2g.init=kaiming; numbers as 0.0001, not 1e-4")
     ap.add_argument("--params", default="params.yaml")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
@@ -203,7 +254,7 @@ def main(argv=None) -> int:
     reports = Study(benchmark).reports
     table = update_table(reports / "learning_curve.csv", rows)
     fig = plot_curve(table, thesis_values(reports / "table_5_1.csv"))
-    fig.savefig(reports / "figures" / "learning_curve.png", dpi=120)
+    fig.savefig(reports / "learning_curve.png", dpi=120)   # beside its CSV, outside the report's outputs
     cols = ["name", "options", "budget", "train_views", "train_minutes", "sim_top10", "sim_top100",
             "rule_top10", "cov_top100"]
     print(table[cols].to_string(index=False))

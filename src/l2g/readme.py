@@ -83,14 +83,14 @@ def comparison(reports_root: str | Path, names: list[str]) -> str:
             label = f"{run}, {metric.replace('_', ' ')}, {col.removeprefix('top')} %"
             rows.append([label, *(pct(cells[n].loc[(run, metric), col]) if (run, metric) in cells[n].index else ""
                                   for n in names)])
-    verdicts = {n: pd.read_csv(root / n / "claims.csv") for n in names}
-    claim_rows = []
-    for claim, text in verdicts[names[0]].drop_duplicates("claim")[["claim", "text"]].itertuples(index=False):
-        claim_rows.append([text, *(next(iter(verdicts[n].loc[verdicts[n]["claim"] == claim, "verdict"]), "")
-                                   for n in names)])
+    verdicts = {n: {c.key: c for c in C.claims_from_table(pd.read_csv(root / n / "claims.csv"))} for n in names}
+    texts = dict(kv for n in names for kv in ((k, c.text) for k, c in verdicts[n].items()))
+    claim_rows = [[text, *(verdicts[n][key].verdict if key in verdicts[n] else "" for n in names)]
+                  for key, text in texts.items()]
     header = [f"`{n}`" for n in names]
     return ("## Between the benchmarks\n\n"
-            "The same code, scale and seed on each; only the objects differ (above). Table 5.1, ours (%):\n\n"
+            "Ours on each benchmark, from its committed report (its scale and seed: the report's first "
+            "lines). Table 5.1 (%):\n\n"
             + markdown_table(["run, metric, top k %", *header], rows).rstrip("\n") + "\n\nThe verdicts:\n\n"
             + markdown_table(["claim", *header], claim_rows).rstrip("\n") + "\n")
 
