@@ -247,12 +247,11 @@ def main(argv=None) -> int:
         for run in a.runs:
             for budget in a.budgets:
                 rows.append(run_point(a.params, benchmark, run, budget, options, a.seed, progress=not a.no_progress))
-                update_table(Study(benchmark).reports / "learning_curve.csv", rows)
+                table = update_table(Study(benchmark).reports / "learning_curve.csv", rows)   # kept as each ends
     except (ConfigError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     reports = Study(benchmark).reports
-    table = update_table(reports / "learning_curve.csv", rows)
     fig = plot_curve(table, thesis_values(reports / "table_5_1.csv"))
     fig.savefig(reports / "learning_curve.png", dpi=120)   # beside its CSV, outside the report's outputs
     cols = ["name", "options", "budget", "train_views", "train_minutes", "sim_top10", "sim_top100",
