@@ -131,6 +131,17 @@ evaluate:
   workers: 2
   figure_objects: 8
 
+# Where every simulation runs: prepare's annotation, the evaluations and GPNet's no-NMS
+# control (src/l2g/sim/backend.py).  local: this machine, a pool of prepare.workers /
+# evaluate.workers processes.  ray: Ray tasks on the cluster at ray_address, else at
+# $RAY_ADDRESS, else on a local Ray instance of that many CPUs (docs/cluster.md).
+# The backend changes no byte of any output (tests/test_sim_ray.py checks it), so this
+# group is in no stage's `params:` in dvc.yaml: switching it reruns nothing, and the
+# committed dvc.lock stays valid.  dvc exp run -S simulation.backend=ray
+simulation:
+  backend: local
+  ray_address: null
+
 scales:
   smoke:
     prepare: {n_train: 8, n_test: 4, n_shift: 3, pairs_per_object: 12, train_views: 3, test_views: 2, n_pretrain_shapes: 4}

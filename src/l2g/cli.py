@@ -6,6 +6,7 @@ simulate   label grasps with the GPNet-protocol simulator::
 
     python -m l2g simulate --object MESH_OR_URDF --grasps IN.npz --out OUT.npz [--workers N]
                            [--offset METRES] [--mode fast|reference]
+                           [--backend local|ray] [--ray-address ADDRESS]
 
     IN.npz: ``centers`` (N, 3) contact midpoints (as ``predict`` writes them) and
     ``quaternions`` (N, 4, w x y z) in the object's frame (the object resting on
@@ -83,7 +84,13 @@ def _add_simulate(sub) -> None:
     p.add_argument("--grasps", required=True, type=pathlib.Path,
                    help="input .npz: centers, quaternions [, widths] [, shapes]")
     p.add_argument("--out", required=True, type=pathlib.Path, help="output .npz: status, success")
-    p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes (default 1; with --backend ray: a local Ray instance's CPUs)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local processes (default) or Ray tasks (the cluster at --ray-address or "
+                        "$RAY_ADDRESS, else a local Ray instance); the statuses are the same")
+    p.add_argument("--ray-address", default=None, metavar="ADDRESS",
+                   help="the Ray cluster for --backend ray (host:port, ray://host:port or auto)")
     p.add_argument("--mode", choices=("fast", "reference"), default="fast",
                    help="fast (default) or GPNet's slower reference procedure")
     p.add_argument("--offset", type=float, default=None, metavar="METRES",
@@ -141,6 +148,7 @@ def _load_objects(obj: pathlib.Path, arrays: dict, grasps: pathlib.Path):
 
 def _run_simulate(args) -> int:
     from l2g.sim import PROTOCOL_OFFSET, Status, check_offset, simulate_shapes
+    from l2g.sim.backend import BackendError
 
     if args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
@@ -150,10 +158,13 @@ def _run_simulate(args) -> int:
         raise UsageError(f"--{exc}") from None
     arrays = _read_grasps(args.grasps)
     meshes, masses, parts, shapes = _load_objects(args.object, arrays, args.grasps)
-    status = simulate_shapes(meshes, shapes, arrays["centers"], arrays["quaternions"],
-                             arrays.get("widths"), masses=masses, workers=args.workers,
-                             progress=sys.stderr.isatty(), mode=args.mode, parts=parts,
-                             offset=offset)
+    try:
+        status = simulate_shapes(meshes, shapes, arrays["centers"], arrays["quaternions"],
+                                 arrays.get("widths"), masses=masses, workers=args.workers,
+                                 progress=sys.stderr.isatty(), mode=args.mode, parts=parts,
+                                 offset=offset, backend=args.backend, ray_address=args.ray_address)
+    except BackendError as exc:
+        raise UsageError(str(exc)) from None
     args.out.parent.mkdir(parents=True, exist_ok=True)
     success = status == Status.SUCCESS
     np.savez(args.out, status=status, success=success)

@@ -1,7 +1,8 @@
 """The study's parameters: `params.yaml`, one scale selected, validated strictly.
 
 `params.yaml` holds the default-scale values in one group per stage (`prepare`,
-`pretrain`, `train`, `l2g`, `gpnet`, `evaluate`) and, under `scales:`, the keys that
+`pretrain`, `train`, `l2g`, `gpnet`, `evaluate`), `simulation` (where every simulation
+runs: the backend, which changes no output) and, under `scales:`, the keys that
 the `smoke` and `paper` scales change.  The top-level `scale:` key picks one.
 The top-level `benchmark:` key picks the objects, one entry of `benchmarks:` (each a
 set of `prepare` keys: where the objects come from, how many); its data, models and
@@ -110,6 +111,16 @@ class Evaluate:
     figure_objects: int     # objects drawn in Figure 5.1
 
 
+#: Where simulations run (``simulation.backend``): see :mod:`l2g.sim.backend`.
+SIMULATION_BACKENDS = ("local", "ray")
+
+
+@dataclasses.dataclass(frozen=True)
+class Simulation:
+    backend: str             # local (this machine's process pool) or ray (a Ray cluster)
+    ray_address: str | None  # the Ray cluster (ray backend); null: $RAY_ADDRESS, else a local instance
+
+
 @dataclasses.dataclass(frozen=True)
 class Params:
     scale: str
@@ -122,6 +133,7 @@ class Params:
     l2g: L2GParams
     gpnet: GPNetParams
     evaluate: Evaluate
+    simulation: Simulation  # never changes a byte of any output: in no stage's params (dvc.yaml)
 
     @property
     def groups(self) -> dict[str, Any]:
@@ -217,6 +229,7 @@ def load_params(path: str | Path = "params.yaml", scale: str | None = None, seed
     _check_runs(params.train)
     _check_l2g(params.l2g)
     _check_pretrain(params.pretrain)
+    _check_simulation(params.simulation)
     return params
 
 
@@ -289,6 +302,15 @@ def _check_pretrain(pretrain: Pretrain) -> None:
     if pretrain.deco_local_conv not in DECO_LOCAL_CONVS:
         raise ConfigError(f"params.yaml: pretrain.deco_local_conv must be one of {', '.join(DECO_LOCAL_CONVS)}, "
                           f"got {pretrain.deco_local_conv!r}")
+
+
+def _check_simulation(s: Simulation) -> None:
+    if s.backend not in SIMULATION_BACKENDS:
+        raise ConfigError(f"params.yaml: simulation.backend must be one of {', '.join(SIMULATION_BACKENDS)}, "
+                          f"got {s.backend!r}")
+    if s.ray_address is not None and not s.ray_address.strip():
+        raise ConfigError("params.yaml: simulation.ray_address should be a Ray address (host:port, ray://host:port "
+                          "or auto) or null, got an empty string")
 
 
 def _check_runs(train: Train) -> None:

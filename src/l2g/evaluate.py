@@ -71,10 +71,11 @@ def predict_views(model, data: GPNetData, shapes: list[str], views: int, n_point
 
 
 def simulate_records(records: list[dict], object_dir: str | Path, workers: int = 1,
-                     progress: bool = True) -> None:
+                     progress: bool = True, simulation=None) -> None:
     """Simulate every predicted grasp of every record (adds `status` and `sim_success`):
     contact-midpoint centres, simulated at GPNet's protocol pose (+15 mm along gripper
-    z) on each object's convex decomposition (its URDF's collision parts)."""
+    z) on each object's convex decomposition (its URDF's collision parts).
+    ``simulation``: where (``params.simulation``, :mod:`l2g.sim.backend`; None: local)."""
     from l2g.objects.decompose import simulation_parts
     from l2g.objects.loader import load_object, load_object_folder, object_mass
     from l2g.sim import simulate_shapes
@@ -91,7 +92,9 @@ def simulate_records(records: list[dict], object_dir: str | Path, workers: int =
         quats = np.concatenate([r["quaternions"] for r in records])
         widths = np.concatenate([r["widths"] for r in records])
         status = simulate_shapes(meshes, shapes, centers, quats, widths, masses=masses,
-                                 workers=workers, progress=progress, parts=parts)
+                                 workers=workers, progress=progress, parts=parts,
+                                 backend=simulation.backend if simulation else "local",
+                                 ray_address=simulation.ray_address if simulation else None)
     else:
         status = np.zeros(0, np.int8)
     for r, chunk in zip(records, np.split(status, np.cumsum(counts)[:-1])):
@@ -181,7 +184,7 @@ def _grasp_key(record: dict, center, quat) -> tuple:
 
 
 def without_nms(before: list[dict], simulated: list[dict], object_dir, workers: int = 1,
-                progress: bool = True, cap: int = NO_NMS_CAP) -> list[dict]:
+                progress: bool = True, cap: int = NO_NMS_CAP, simulation=None) -> list[dict]:
     """GPNet's grasps before NMS (`before`, sorted by score), the best `cap` per view,
     simulated; grasps already simulated in `simulated` (the NMS run on the same views)
     keep their status."""
@@ -196,7 +199,7 @@ def without_nms(before: list[dict], simulated: list[dict], object_dir, workers: 
         todo = np.flatnonzero(status < 0)
         new.append(_subset(r, todo))
         r["_todo"] = todo
-    simulate_records(new, object_dir, workers=workers, progress=progress)
+    simulate_records(new, object_dir, workers=workers, progress=progress, simulation=simulation)
     for r, n in zip(records, new):
         r["status"][r.pop("_todo")] = n["status"]
         r["sim_success"] = r["status"] == 0
@@ -224,8 +227,8 @@ def save_records(records: list[dict], path: str | Path) -> None:
 
 
 def simulated_predictions(model, gpnet: bool, data: GPNetData, shapes: list[str], views: int, n_points: int,
-                          seed: int, workers: int = 1, progress: bool = True, desc: str = "predicting"
-                          ) -> tuple[list[dict], list[dict] | None]:
+                          seed: int, workers: int = 1, progress: bool = True, desc: str = "predicting",
+                          simulation=None) -> tuple[list[dict], list[dict] | None]:
     """The evaluation's core: a model's grasps on views 0..views-1 of ``shapes``, simulated.
 
     Returns (records, GPNet's records before NMS or None): GPNet's records are after its
@@ -234,7 +237,7 @@ def simulated_predictions(model, gpnet: bool, data: GPNetData, shapes: list[str]
         records, before_nms = predict_gpnet_views(model, data, shapes, views, n_points, seed, progress)
     else:
         records, before_nms = predict_views(model, data, shapes, views, n_points, seed, progress, desc), None
-    simulate_records(records, data.root / "objects", workers=workers, progress=progress)
+    simulate_records(records, data.root / "objects", workers=workers, progress=progress, simulation=simulation)
     return records, before_nms
 
 
@@ -257,7 +260,7 @@ def evaluate_run(params, run: str, split: str, study, progress: bool = True):
     object_dir = Path(data_root) / "objects"
     gpnet = params.train.configurations[run]["method"] == "gpnet"
     records, before_nms = simulated_predictions(model, gpnet, data, shapes, e.views, e.n_points, params.seed,
-                                                e.workers, progress)
+                                                e.workers, progress, simulation=params.simulation)
     per_view, precision = score_records(records, data)
     csv = lambda kind=None: study.evaluation_csv(run, params.seed, split, kind)  # noqa: E731
     study.eval_dir.mkdir(parents=True, exist_ok=True)
@@ -266,7 +269,8 @@ def evaluate_run(params, run: str, split: str, study, progress: bool = True):
         precision.to_csv(csv("precision"), index=False, float_format="%.5g")
         rows = protocol_rows(records, data, "headline") + protocol_rows(records, data, "symmetric_rotation", True)
         if gpnet:
-            rows += protocol_rows(without_nms(before_nms, records, object_dir, e.workers, progress),
+            rows += protocol_rows(without_nms(before_nms, records, object_dir, e.workers, progress,
+                                              simulation=params.simulation),
                                   data, f"without_nms_top{NO_NMS_CAP}")
         else:
             rows += protocol_rows(with_nms(records), data, "with_gpnet_nms")

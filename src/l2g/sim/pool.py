@@ -4,16 +4,16 @@ Work is cut into chunks of at most ``CHUNK`` grasps of one object.  Each worker
 keeps the world of the object it simulated last and reuses it while chunks of the
 same object keep coming; a grasp's verdict does not depend on which worker ran it or
 on what ran before (the world is restored bit for bit), so ``workers=1`` and
-``workers=N`` give the same statuses.
+``workers=N`` give the same statuses, and so do the backends (``local``, ``ray``:
+:mod:`l2g.sim.backend`).
 """
 from __future__ import annotations
-
-import multiprocessing as mp
 
 import numpy as np
 import trimesh
 from tqdm.auto import tqdm
 
+from l2g.sim.backend import check_backend, check_workers, run_tasks
 from l2g.sim.protocol import (FAST_SOLVER_ITERATIONS, MODES, PROTOCOL_OFFSET, check_offset, protocol_pose, run_batch,
                               validate_grasps)
 from l2g.sim.world import ObjectSpec, World, object_spec
@@ -25,11 +25,12 @@ _SPECS: dict[str, ObjectSpec] = {}
 _WORLD: tuple[str, World] | None = None
 
 
-def _init_worker(specs: dict[str, ObjectSpec]) -> None:
+def _init_worker(specs: dict[str, ObjectSpec] | None) -> None:
+    """Set a worker's objects (None: none; closes the world kept from a last run)."""
     global _SPECS, _WORLD
     if _WORLD is not None:
         _WORLD[1].close()
-    _SPECS, _WORLD = specs, None
+    _SPECS, _WORLD = specs or {}, None
 
 
 def _world_for(name: str) -> World:
@@ -48,16 +49,15 @@ def _run_chunk(task):
 
 
 def _check_workers(workers: int) -> int:
-    if int(workers) != workers or workers < 1:
-        raise ValueError(f"workers must be a positive integer, got {workers}")
-    return int(workers)
+    return check_workers(workers)
 
 
 def simulate_shapes(meshes: dict[str, trimesh.Trimesh | None], shapes, centers, quats, widths=None,
                     masses: dict[str, float | None] | None = None, workers: int = 1,
                     progress: bool = True, *, precheck: bool = True,
                     mode: str = "fast", parts: dict | None = None,
-                    offset: float = PROTOCOL_OFFSET) -> np.ndarray:
+                    offset: float = PROTOCOL_OFFSET, backend: str = "local",
+                    ray_address: str | None = None) -> np.ndarray:
     """Statuses (N,) int8 of grasps on several objects, each in its own frame at rest.
 
     ``shapes[i]`` names the object (a key of ``meshes``) of grasp i; ``centers`` (N, 3)
@@ -70,8 +70,12 @@ def simulate_shapes(meshes: dict[str, trimesh.Trimesh | None], shapes, centers, 
     simulated as its mesh's convex hull.  ``masses`` maps names to masses in kg
     (missing or None: GPNet's 2 x volume).  ``workers`` > 1 runs a pool of that many
     processes; ``mode`` is ``"fast"`` or ``"reference"`` (see :mod:`l2g.sim.protocol`).
+    ``backend``: ``"local"`` (this machine) or ``"ray"`` (Ray tasks on the cluster at
+    ``ray_address`` / ``$RAY_ADDRESS``, else a local Ray instance of ``workers`` CPUs);
+    the statuses are the same on either (:mod:`l2g.sim.backend`).
     """
     workers = _check_workers(workers)
+    check_backend(backend)
     offset = check_offset(offset)
     if mode not in MODES:
         raise ValueError(f"unknown simulation mode {mode!r} (expected one of {MODES})")
@@ -93,32 +97,29 @@ def simulate_shapes(meshes: dict[str, trimesh.Trimesh | None], shapes, centers, 
         for start in range(0, len(idx), CHUNK):
             part = idx[start:start + CHUNK]
             tasks.append((name, part, centers[part], quats[part], mode, precheck))
+    left = {name: int(np.sum(shapes == name)) for name in specs}   # grasps not yet simulated
 
     out = np.empty(len(centers), dtype=np.int8)
+    done = np.zeros(len(centers), dtype=bool)
     with tqdm(total=len(centers), disable=not progress, desc="simulate", unit="grasp") as bar:
-        if workers == 1 or len(tasks) <= 1:
-            _init_worker(specs)
-            try:
-                for task in tasks:
-                    index, status = _run_chunk(task)
-                    out[index] = status
-                    bar.update(len(index))
-            finally:
-                _init_worker({})
-        else:
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(min(workers, len(tasks)), initializer=_init_worker,
-                          initargs=(specs,)) as pool:
-                for index, status in pool.imap_unordered(_run_chunk, tasks):
-                    out[index] = status
-                    bar.update(len(index))
+        for t, (index, status) in run_tasks(_run_chunk, tasks, workers=workers, backend=backend,
+                                            address=ray_address, initializer=_init_worker, shared=specs):
+            if done[index].any():      # a retried task's result is taken once, never twice
+                raise RuntimeError(f"grasps {index[done[index]][:3].tolist()} were simulated twice")
+            out[index], done[index] = status, True
+            left[tasks[t][0]] -= len(index)
+            bar.update(len(index))
+            bar.set_postfix(objects=f"{sum(v == 0 for v in left.values())}/{len(left)}", refresh=False)
+    if not done.all():
+        raise RuntimeError(f"{int((~done).sum())} grasps were not simulated")
     return out
 
 
 def simulate_grasps(mesh: trimesh.Trimesh | None, centers, quats, widths=None, *,
                     mass: float | None = None, workers: int = 1, progress: bool = False,
                     precheck: bool = True, mode: str = "fast", parts=None,
-                    offset: float = PROTOCOL_OFFSET) -> np.ndarray:
+                    offset: float = PROTOCOL_OFFSET, backend: str = "local",
+                    ray_address: str | None = None) -> np.ndarray:
     """Statuses (N,) int8 (:class:`l2g.sim.Status` values) of grasps on one object.
 
     The object rests in its own frame on the plane z = 0; ``centers`` (N, 3) (contact
@@ -128,9 +129,10 @@ def simulate_grasps(mesh: trimesh.Trimesh | None, centers, quats, widths=None, *
     grasp format only (GPNet's gripper always starts fully open).  ``mass`` in kg,
     None = GPNet's (twice the volume in m^3, inertia 0.001).  ``precheck`` decides
     placement collisions and missed objects geometrically, without stepping.
+    ``backend``, ``ray_address``: where it runs (:func:`simulate_shapes`).
     """
     n = len(np.asarray(centers))
     return simulate_shapes({"object": mesh}, np.full(n, "object"), centers, quats, widths,
                            masses={"object": mass}, workers=workers, progress=progress,
                            precheck=precheck, mode=mode, parts={"object": parts},
-                           offset=offset)
+                           offset=offset, backend=backend, ray_address=ray_address)
