@@ -27,6 +27,8 @@ import logging
 import multiprocessing as mp
 import os
 import socket
+import sys
+from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
 BACKENDS = ("local", "ray")
@@ -39,7 +41,6 @@ _CRASH_ONCE: str | None = None
 
 # per-worker state of a Ray worker process: the id of the shared object it set up last
 _RAY_SHARED: str | None = None
-_STARTED_LOCAL = False  # this process started the Ray instance it uses
 
 
 class BackendError(RuntimeError):
@@ -121,10 +122,11 @@ def _check_reachable(address: str, timeout: float = 5.0) -> None:
 
 
 def connect(workers: int = 1, address: str | None = None):
-    """The ``ray`` module, initialised: reuses this process' Ray, else joins the
-    cluster at ``address`` or ``$RAY_ADDRESS``, else starts a local instance of
-    ``workers`` CPUs."""
-    global _STARTED_LOCAL
+    """The ``ray`` module, initialised: reuses this process' Ray (whatever its address),
+    else joins the cluster at ``address`` or ``$RAY_ADDRESS`` (sending it this l2g
+    package as the job's ``py_modules``), else starts a local instance of ``workers``
+    CPUs, kept until this process exits or :func:`shutdown` (a second run in the same
+    process, e.g. an evaluation's no-NMS control, skips the start-up)."""
     ray = import_ray()
     if ray.is_initialized():
         return ray
@@ -133,13 +135,20 @@ def connect(workers: int = 1, address: str | None = None):
     try:
         if address:
             _check_reachable(address)
-            ray.init(address=address, **common)
+            # l2g's own code travels with the job (the nodes need requirements.txt's
+            # packages, not this checkout): every node runs the driver's code
+            package = str(Path(__file__).resolve().parents[1])
+            ray.init(address=address, runtime_env={"py_modules": [package], "excludes": ["__pycache__", "*.pyc"]},
+                     **common)
         else:
             ray.init(num_cpus=check_workers(workers), **common)
-            _STARTED_LOCAL = True
     except BackendError:
         raise
     except Exception as exc:  # ConnectionError, RuntimeError, ... : one line
+        try:
+            ray.shutdown()     # no half-started processes left behind
+        except Exception:
+            pass
         where = f"the Ray cluster at {address!r}" if address else "a local Ray instance"
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise BackendError(f"cannot start or join {where}: {first}") from None
@@ -147,13 +156,11 @@ def connect(workers: int = 1, address: str | None = None):
 
 
 def shutdown() -> None:
-    """Stop the Ray instance this process started (a joined cluster is only left)."""
-    global _STARTED_LOCAL
-    if "ray" in __import__("sys").modules:
+    """Leave Ray: a local instance this process started stops, a joined cluster runs on."""
+    if "ray" in sys.modules:
         import ray
         if ray.is_initialized():
             ray.shutdown()
-    _STARTED_LOCAL = False
 
 
 def _crash_once(marker: str) -> None:
