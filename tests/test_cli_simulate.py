@@ -144,3 +144,10 @@ def test_in_process_main_returns_status(case, capsys):
     assert main(["simulate", "--object", str(objects / "nope.obj"), "--grasps", str(good),
                  "--out", str(d / "inproc.npz")]) == 2
     assert capsys.readouterr().err.startswith("error: ")
+
+
+def test_ray_backend_errors_are_one_line(case):
+    d, objects, *_, good = case
+    proc = _run("--object", objects / "cuboid.obj", "--grasps", good, "--out", d / "o.npz",
+                "--backend", "ray", "--ray-address", "127.0.0.1:9")
+    _assert_error(proc, "no Ray cluster reachable at '127.0.0.1:9'")

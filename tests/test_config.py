@@ -124,3 +124,22 @@ def test_overrides_set_dotted_keys_and_a_typo_in_either_part_fails_naming_it():
         load_params(ROOT / "params.yaml", overrides={"l2gg.init": "kaiming"})
     with pytest.raises(ConfigError, match="l2g.inti"):
         load_params(ROOT / "params.yaml", overrides={"l2g.inti": "kaiming"})
+
+
+def test_simulation_backend_is_validated(tmp_path):
+    default = load_params(ROOT / "params.yaml")
+    assert (default.simulation.backend, default.simulation.ray_address) == ("local", None)
+    ray = load_params(ROOT / "params.yaml", overrides={"simulation.backend": "ray",
+                                                       "simulation.ray_address": "10.0.0.1:6379"})
+    assert (ray.simulation.backend, ray.simulation.ray_address) == ("ray", "10.0.0.1:6379")
+    with pytest.raises(ConfigError, match=r"simulation\.backend must be one of local, ray, got 'dask'"):
+        load_params(ROOT / "params.yaml", overrides={"simulation.backend": "dask"})
+    with pytest.raises(ConfigError, match=r"simulation\.backnd.*did you mean 'backend'"):
+        load_params(ROOT / "params.yaml", overrides={"simulation.backnd": "ray"})
+    with pytest.raises(ConfigError, match=r"simulation\.ray_address"):
+        load_params(ROOT / "params.yaml", overrides={"simulation.ray_address": 6379})
+    with pytest.raises(ConfigError, match=r"simulation\.ray_address"):
+        load_params(ROOT / "params.yaml", overrides={"simulation.ray_address": " "})
+    path = write(tmp_path, lambda r: r.pop("simulation"))
+    with pytest.raises(ConfigError, match=r"missing key 'simulation'"):
+        load_params(path)
