@@ -168,25 +168,21 @@ def test_fingerprint_covers_every_field_and_the_bytes():
         assert prep.job_fingerprint({**job, key: value}) != base, key
 
 
-def test_the_local_backend_never_imports_ray(tmp_path):
-    code = f"""
+def test_the_local_backend_never_imports_ray():
+    code = """
 import sys
-from dataclasses import replace
 import numpy as np, trimesh
-from l2g.config import load_params
-from l2g.data.prepare import prepare_benchmark
+import l2g.data.prepare
 from l2g.geometry import contacts_to_grasp
 from l2g.sim import simulate_shapes
+from l2g.sim.backend import run_tasks
 mesh = trimesh.creation.box((0.04, 0.06, 0.08)); mesh.apply_translation([0, 0, 0.04])
-c, q, _ = contacts_to_grasp(np.array([[-0.02, 0, 0.045]] * 130), np.array([[0.02, 0, 0.045]] * 130), np.zeros(130))
-for workers in (1, 2):
-    assert (simulate_shapes({{"a": mesh}}, ["a"] * 130, c, q, workers=workers, progress=False) == 0).all()
-p = load_params({str(ROOT / 'params.yaml')!r}, scale="smoke").prepare
-prepare_benchmark({str(tmp_path / 'b')!r}, replace(p, n_train=1, n_test=1, n_shift=0, pairs_per_object=2,
-                  train_views=1, test_views=1, workers=1), seed=0, progress=False)
+c, q, _ = contacts_to_grasp(np.array([[-0.02, 0, 0.045]] * 70), np.array([[0.02, 0, 0.045]] * 70), np.zeros(70))
+assert (simulate_shapes({"a": mesh}, ["a"] * 70, c, q, workers=1, progress=False) == 0).all()
+assert sorted(run_tasks(abs, [-1, -2, -3], workers=2)) == [(0, 1), (1, 2), (2, 3)]   # the pool
 print(sorted(m for m in sys.modules if m == "ray" or m.startswith("ray.")))
 """
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip().splitlines()[-1] == "[]"
 

@@ -77,6 +77,10 @@ def _object_job(job: dict) -> dict:
     return {"row": row, "files": files}
 
 
+#: The columns of an object's summary row, in order (rows read back from a resumed run's
+#: markers come in the same order as fresh ones).
+ROW_COLUMNS = ["name", "parts", "candidates", "positives", *(f"status_{s}" for s in (0, 1, 2, 3, 5, 6))]
+
 #: What an object's files depend on besides its job: the code `prepare` runs (the
 #: stage's dvc.yaml dependencies) and the libraries that compute them.
 _CODE = ("geometry.py", "objects", "sim", "data/annotation.py", "data/views.py", "data/layout.py",
@@ -146,7 +150,7 @@ class _Progress:
         marker.unlink(missing_ok=True)
         shutil.rmtree(final, ignore_errors=True)
         os.rename(tmp, final)
-        text = json.dumps({"fingerprint": fingerprint, "row": result["row"]}, sort_keys=True)
+        text = json.dumps({"fingerprint": fingerprint, "row": result["row"]})
         marker_tmp = marker.with_name(f".{marker.name}.{os.getpid()}.tmp")
         marker_tmp.write_text(text, encoding="utf-8")
         os.replace(marker_tmp, marker)
@@ -229,7 +233,7 @@ def prepare_benchmark(root: str | Path, p: Prepare, seed: int, progress: bool = 
     write_splits(root, [s.name for s in specs if s.split == "train"],
                  [s.name for s in specs if s.split == "test"], [s.name for s in specs if s.split == "shift"])
     store.remove()
-    return objects.merge(pd.DataFrame(rows), on="name")
+    return objects.merge(pd.DataFrame(rows, columns=ROW_COLUMNS), on="name")
 
 
 def _even_surface_points(mesh: trimesh.Trimesh, count: int, seed: int) -> np.ndarray:

@@ -43,7 +43,7 @@ _CRASH_ONCE: str | None = None
 _RAY_SHARED: str | None = None
 
 
-class BackendError(RuntimeError):
+class BackendError(ValueError):
     """A backend that cannot run (Ray missing, a cluster out of reach): one line, no traceback."""
 
 
