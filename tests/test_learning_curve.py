@@ -30,7 +30,7 @@ def test_a_budget_multiplies_the_epochs_and_the_halving_interval_and_options_rea
 
 
 @pytest.mark.parametrize("key, value, why", [
-    ("scale", "smoke", "only"), ("prepare.n_train", 10, "only"), ("pretrain.deco_local_conv", "gpdnet", "only"),
+    ("scale", "smoke", "only"), ("prepare.n_train", 10, "only"), ("evaluate.views", 3, "only"),
     ("train.epochs", 24, "schedule"), ("train.l2g_runs", "x", "schedule"),
     ("l2g.init", "../../x", "letters"), ("l2g.init", "a b", "letters")])
 def test_an_option_the_curve_cannot_honour_is_refused_naming_it(key, value, why):
@@ -161,3 +161,69 @@ def test_a_point_is_trained_and_evaluated_once_then_read_and_a_changed_schedule_
     with pytest.raises(FileNotFoundError, match="dvc repro"):
         LC.run_point(PARAMS, "gpnet", "l2g_deco", 1, {}, 0, root=tmp_path, progress=False)
     assert len(calls) == 2
+
+
+def _fake_pretraining(monkeypatch, calls: list):
+    """pretraining_clouds / pretrain_and_probe / load_encoder stand-ins: an encoder file
+    that records the options it was built with."""
+    import json
+
+    import l2g.data.layout
+    import l2g.models.deco_pretrain
+    import l2g.pretraining
+
+    def pretrain_and_probe(shapes, probe, p, seed, out_path):
+        calls.append(("pretrain", Path(out_path).parent.name))
+        Path(out_path).write_text(json.dumps({"local_conv": p.deco_local_conv, "dynamic_graph": p.deco_dynamic_graph}))
+        return {"history": {"denoise": [0.1], "contrastive": [2.0]}, "probe_pretrained": 0.8,
+                "probe_random": 0.7, "probe_note": "", "probe_majority": 0.5}
+
+    class Encoder:
+        def __init__(self, path):
+            self.config = json.loads(Path(path).read_text())
+
+    monkeypatch.setattr(l2g.data.layout, "GPNetData", lambda root: None)
+    monkeypatch.setattr(l2g.pretraining, "pretraining_clouds", lambda data, npz, p, seed: ([], {}))
+    monkeypatch.setattr(l2g.pretraining, "pretrain_and_probe", pretrain_and_probe)
+    monkeypatch.setattr(l2g.models.deco_pretrain, "load_encoder", Encoder)
+
+
+def test_pretrain_options_pretrain_one_deco_shared_by_budgets_and_refused_where_they_change_nothing(
+        tmp_path, monkeypatch):
+    calls, encoders = [], []
+    _fake_training(monkeypatch, calls)
+    _fake_pretraining(monkeypatch, calls)
+    import l2g.train
+    run_configuration = l2g.train.run_configuration
+    monkeypatch.setattr(l2g.train, "run_configuration", lambda params, run, data_root, encoder, checkpoint, progress:
+                        (encoders.append(Path(encoder)), run_configuration(params, run, data_root, encoder,
+                                                                           checkpoint, progress))[1])
+    (tmp_path / "data" / "gpnet" / "benchmark").mkdir(parents=True)
+    (tmp_path / "data" / "gpnet" / "pretrain_shapes.npz").write_bytes(b"shapes")
+    options = {"pretrain.deco_local_conv": "gpdnet", "pretrain.deco_dynamic_graph": True}
+    name = "pretrain.deco_dynamic_graph-True_pretrain.deco_local_conv-gpdnet"
+    assert LC.encoder_variant(options) == name and LC.encoder_variant({"l2g.init": "kaiming"}) == ""
+    for budget in (1, 2):
+        LC.run_point(PARAMS, "gpnet", "l2g_deco", budget, options, 0, root=tmp_path, progress=False)
+    assert [c for c in calls if c[0] == "pretrain"] == [("pretrain", name)]       # once, for both budgets
+    assert [c[1] for c in calls if c[0] == "train"] == [f"x1_{name}", f"x2_{name}"]
+    encoder = tmp_path / "models" / "gpnet" / "variants" / name / "deco_pretrained.pt"
+    assert encoders == [encoder, encoder]
+    assert (tmp_path / "reports" / "gpnet" / "variants" / name / "pretrain_metrics.json").is_file()
+    # without pretrain. options the benchmark's own DeCo is used
+    assert LC.pretrained_encoder(PARAMS, "gpnet", {"l2g.init": "kaiming"}, tmp_path) == Study("gpnet", tmp_path).encoder
+
+    # an encoder in that folder built otherwise is refused, and so is a model whose DeCo is another
+    encoder.write_text('{"local_conv": "mean_edgeconv", "dynamic_graph": true}')
+    with pytest.raises(ConfigError, match="local_conv 'mean_edgeconv', not 'gpdnet'"):
+        LC.pretrained_encoder(PARAMS, "gpnet", options, tmp_path)
+    params = LC.budget_params(PARAMS, "gpnet", 1, options, 0)
+    history = pd.DataFrame({"epoch": range(1, 37), "lr": params.train.lr})
+    with pytest.raises(ConfigError, match="DeCo's local_conv 'mean_edgeconv', not 'gpdnet'"):
+        LC.check_trained(params, "l2g", history, {"encoder_kwargs": {"local_conv": "mean_edgeconv"}}, options,
+                         Path("m.pt"))
+    # a run without a pretrained DeCo would not change: refused before anything runs
+    n = len(calls)
+    with pytest.raises(ConfigError, match="gpnet_pointnet2 has no pretrained DeCo"):
+        LC.run_point(PARAMS, "gpnet", "gpnet_pointnet2", 1, options, 0, root=tmp_path, progress=False)
+    assert len(calls) == n

@@ -13,11 +13,18 @@ model and evaluation are read (``dvc repro`` makes them), never trained or writt
     python -m l2g.learning_curve --benchmark gpnet --runs l2g_deco gpnet_pointnet2 --budgets 1 3 10
     python -m l2g.learning_curve --benchmark gpnet --runs l2g_deco --budgets 1 \\
         --set l2g.classifier_fusion=before_pool --set l2g.init=kaiming
+    python -m l2g.learning_curve --benchmark gpnet --runs l2g_deco --budgets 1 \\
+        --set pretrain.deco_local_conv=gpdnet --set pretrain.deco_dynamic_graph=true
 
 Writes ``reports/<benchmark>/learning_curve.csv`` (one row per run, options, budget and
 seed; rows of earlier invocations are kept, a repeated one is replaced) and
 ``reports/<benchmark>/learning_curve.png``.  A finished point is reused only when it was
 trained as asked (epochs, first learning rate, model options); otherwise it is refused.
+
+``pretrain.`` options build another DeCo: it is pretrained once (the benchmark's
+pretraining budget, its ``seed``) into ``models/<benchmark>/variants/<those options>/``
+and shared by every point that asks for the same ones; a run without a pretrained DeCo
+refuses them, since they would change nothing.
 """
 from __future__ import annotations
 
@@ -43,9 +50,12 @@ CELLS = [(m, p) for m in ("simulation_success", "rule_based_success", "coverage"
 SHORT = {"simulation_success": "sim", "rule_based_success": "rule", "coverage": "cov"}
 
 
-#: What ``--set`` may change: how a run is trained and built.  The schedule is the
-#: budget's; the data, DeCo's pretraining and the evaluation are the benchmark's own.
-OPTION_GROUPS = ("train.", "l2g.", "gpnet.")
+#: What ``--set`` may change: how a run is trained and built, and how its DeCo is built
+#: and pretrained.  The schedule is the budget's; the data and the evaluation are the
+#: benchmark's own.
+OPTION_GROUPS = ("train.", "l2g.", "gpnet.", "pretrain.")
+#: pretrain. keys that a trained model's encoder records (its config's encoder_kwargs)
+ENCODER_OPTIONS = {"pretrain.deco_local_conv": "local_conv", "pretrain.deco_dynamic_graph": "dynamic_graph"}
 FIXED_OPTIONS = ("train.epochs", "train.lr_halve_every", "train.l2g_runs", "train.gpnet_runs")
 _SAFE_VALUE = re.compile(r"[A-Za-z0-9_.+-]+")
 
@@ -56,7 +66,7 @@ def check_options(options: dict) -> None:
         if not key.startswith(OPTION_GROUPS) or key in FIXED_OPTIONS:
             raise ConfigError(f"--set {key}: a learning-curve point may change keys under "
                               f"{', '.join(g.rstrip('.') for g in OPTION_GROUPS)} only, not the schedule "
-                              f"({', '.join(FIXED_OPTIONS)}), the data, DeCo's pretraining or the evaluation")
+                              f"({', '.join(FIXED_OPTIONS)}), the data or the evaluation")
         if not _SAFE_VALUE.fullmatch(str(value)):
             raise ConfigError(f"--set {key}={value!r}: a value names a folder, so it may hold only letters, "
                               "digits and _.+- (write 0.0001, not 1e-4)")
@@ -68,6 +78,18 @@ def variant_name(budget: int, options: dict) -> str:
     if budget == 1 and not options:
         return ""
     return "_".join([f"x{budget}", *(f"{k}-{v}" for k, v in sorted(options.items()))])
+
+
+def pretrain_options(options: dict) -> dict:
+    """The ``pretrain.`` part of ``options``: what builds another DeCo."""
+    return {k: v for k, v in options.items() if k.startswith("pretrain.")}
+
+
+def encoder_variant(options: dict) -> str:
+    """The folder of the DeCo that ``options`` pretrain ('' for the benchmark's own):
+    named by the pretrain. options alone, so budgets and model options share it."""
+    check_options(options)
+    return "_".join(f"{k}-{v}" for k, v in sorted(pretrain_options(options).items()))
 
 
 def budget_params(params_file: str | Path, benchmark: str, budget: int, options: dict, seed: int) -> Params:
@@ -116,13 +138,63 @@ def check_trained(params: Params, method: str, history: pd.DataFrame, model_conf
         problems.append(f"{len(history)} epochs, not {epochs}")
     if "lr" in history and not np.isclose(history["lr"].iloc[0], params.train.lr):
         problems.append(f"learning rate {history['lr'].iloc[0]:g}, not {params.train.lr:g}")
+    encoder_config = model_config.get("encoder_kwargs") or {}
     for key, value in options.items():
         group, _, field = key.partition(".")
         if group == method and field in model_config and model_config[field] != value:
             problems.append(f"{field} {model_config[field]!r}, not {value!r}")
+        if key in ENCODER_OPTIONS and encoder_config.get(ENCODER_OPTIONS[key], value) != value:
+            problems.append(f"DeCo's {ENCODER_OPTIONS[key]} {encoder_config[ENCODER_OPTIONS[key]]!r}, not {value!r}")
     if problems:
         raise ConfigError(f"{where} was trained otherwise ({'; '.join(problems)}): params.yaml has changed "
                           "since; move that folder aside to train this point again")
+
+
+def pretrained_encoder(params_file: str | Path, benchmark: str, options: dict, root: str | Path = ".") -> Path:
+    """The pretrained DeCo that ``options``' pretrain. keys ask for: the benchmark's own
+    when there are none; else pretrained here once (with the benchmark's data, pretraining
+    budget and ``seed``, as the pretrain_deco stage does) and reused; its probe metrics go
+    beside it, under reports/<benchmark>/variants/<those options>/."""
+    import json
+
+    own = Study(benchmark, Path(root))
+    name = encoder_variant(options)
+    if not name:
+        return own.encoder
+    study = Study(benchmark, Path(root), name)
+    path = study.models / "deco_pretrained.pt"
+    params = load_params(params_file, scale="default", overrides={"benchmark": benchmark, **pretrain_options(options)})
+    if path.is_file():
+        from l2g.models.deco_pretrain import load_encoder
+        config = load_encoder(path).config
+        wrong = [f"{field} {config.get(field)!r}, not {options[key]!r}" for key, field in ENCODER_OPTIONS.items()
+                 if key in options and config.get(field) != options[key]]
+        if wrong:
+            raise ConfigError(f"{path} was pretrained otherwise ({'; '.join(wrong)}): move it aside to pretrain again")
+        return path
+    if not own.pretrain_shapes.is_file():
+        raise FileNotFoundError(f"{own.pretrain_shapes}: no pretraining shapes (run `dvc repro prepare` with "
+                                f"benchmark: {benchmark})")
+    import torch
+
+    from l2g.data.layout import GPNetData
+    from l2g.pretraining import pretrain_and_probe, pretraining_clouds
+
+    torch.set_num_threads(params.pretrain.threads)
+    shapes, probe = pretraining_clouds(GPNetData(own.data_root), own.pretrain_shapes, params.pretrain, params.seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    print(f"pretraining DeCo ({name}) -> {path}", flush=True)
+    t0 = time.perf_counter()
+    result = pretrain_and_probe(shapes, probe, params.pretrain, params.seed, path)
+    metrics_out = {"denoise_loss_final": result["history"]["denoise"][-1],
+                   "contrastive_loss_final": result["history"]["contrastive"][-1],
+                   "probe_accuracy_pretrained": result["probe_pretrained"],
+                   "probe_accuracy_random": result["probe_random"],
+                   "seconds": round(time.perf_counter() - t0, 1)}
+    study.pretrain_metrics.parent.mkdir(parents=True, exist_ok=True)
+    study.pretrain_metrics.write_text(json.dumps(metrics_out, indent=2) + "\n")
+    print(f"pretrained in {metrics_out['seconds']:.0f} s", flush=True)
+    return path
 
 
 def run_point(params_file: str | Path, benchmark: str, run: str, budget: int, options: dict, seed: int,
@@ -135,7 +207,11 @@ def run_point(params_file: str | Path, benchmark: str, run: str, budget: int, op
     if run not in params.train.configurations:
         raise ConfigError(f"unknown run {run!r}; train.configurations has {', '.join(params.train.configurations)}")
     study = Study(params.benchmark, Path(root), variant_name(budget, options))
-    method = params.train.configurations[run]["method"]
+    configuration = params.train.configurations[run]
+    method = configuration["method"]
+    if pretrain_options(options) and not (configuration["encoder"] == "deco" and configuration["pretrained"]):
+        raise ConfigError(f"--set {', '.join(pretrain_options(options))}: {run} has no pretrained DeCo, "
+                          "so these options would change nothing")
     if not study.data_root.is_dir():
         raise FileNotFoundError(f"{study.data_root}: no prepared benchmark (run `dvc repro prepare` with "
                                 f"benchmark: {benchmark})")
@@ -154,7 +230,8 @@ def run_point(params_file: str | Path, benchmark: str, run: str, budget: int, op
         model_path.parent.mkdir(parents=True, exist_ok=True)
         print(f"training {run} x{budget} {options or ''} -> {model_path}", flush=True)
         t0 = time.perf_counter()
-        _, history = run_configuration(params, run, study.data_root, study.encoder, model_path, progress=progress)
+        encoder = pretrained_encoder(params_file, benchmark, options, root)
+        _, history = run_configuration(params, run, study.data_root, encoder, model_path, progress=progress)
         print(f"trained in {time.perf_counter() - t0:.0f} s", flush=True)
     if not csv.is_file():
         csv.parent.mkdir(parents=True, exist_ok=True)
@@ -235,8 +312,9 @@ def main(argv=None) -> int:
     ap.add_argument("--budgets", nargs="+", type=int, default=[1, 3])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="a train., l2g. or gpnet. key of params.yaml to change for these runs (repeatable), "
-                         "e.g. l2g.init=kaiming; numbers as 0.0001, not 1e-4")
+                    help="a train., l2g., gpnet. or pretrain. key of params.yaml to change for these runs "
+                         "(repeatable), e.g. l2g.init=kaiming; pretrain. keys pretrain another DeCo first; "
+                         "numbers as 0.0001, not 1e-4")
     ap.add_argument("--params", default="params.yaml")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
