@@ -29,6 +29,7 @@ refuses them, since they would change nothing.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import re
 import sys
 import time
@@ -98,11 +99,10 @@ def budget_params(params_file: str | Path, benchmark: str, budget: int, options:
     if budget < 1:
         raise ConfigError(f"a budget is a whole multiple of the default training, >= 1; got {budget}")
     check_options(options)
-    base = load_params(params_file, scale="default", overrides={"benchmark": benchmark, **options})
-    return load_params(params_file, scale="default", seed=seed, overrides={
-        "benchmark": benchmark, **options,
-        "train.epochs": base.train.epochs * budget,
-        "train.lr_halve_every": base.train.lr_halve_every * budget})
+    params = load_params(params_file, scale="default", seed=seed, overrides={"benchmark": benchmark, **options})
+    train = dataclasses.replace(params.train, epochs=params.train.epochs * budget,
+                                lr_halve_every=params.train.lr_halve_every * budget)
+    return dataclasses.replace(params, train=train)
 
 
 def curve_row(params: Params, study: Study, run: str, budget: int, options: dict) -> dict:
