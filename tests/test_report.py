@@ -351,7 +351,7 @@ def test_gpnet_without_nms_simulates_only_new_grasps_up_to_the_cap(monkeypatch):
     nms_run = [_record(centers[:1], scores[:1], status=[0])]
     simulated = []
 
-    def fake_simulate(records, object_dir, workers=1, progress=True):
+    def fake_simulate(records, object_dir, workers=1, progress=True, simulation=None):
         for r in records:
             simulated.append(len(r["centers"]))
             r["status"] = np.full(len(r["centers"]), 3, np.int8)
