@@ -213,3 +213,57 @@ def test_the_backend_is_in_no_stage_params():
         for key in body.get("params", []):
             assert not str(key).startswith("simulation"), (name, key)
     assert "simulation" not in json.dumps(yaml.safe_load((ROOT / "dvc.lock").read_text()))
+
+
+def test_a_dead_local_worker_stops_the_run_in_one_line():
+    """A pool worker killed mid-run (here: its task exits the process) must end the run
+    with one line, not leave it waiting forever for the lost result."""
+    import os
+    with pytest.raises(backend.BackendError, match="worker process died") as err:
+        list(backend.run_tasks(os._exit, [1, 1, 1], workers=2))
+    assert "\n" not in str(err.value)
+
+
+def test_a_cluster_without_cpus_is_an_error_not_a_hang(monkeypatch):
+    class NoCPUs:            # a head started with --num-cpus 0 and no worker yet
+        @staticmethod
+        def cluster_resources():
+            return {"memory": 1e9}
+    monkeypatch.setattr(backend, "connect", lambda workers, address: NoCPUs)
+    with pytest.raises(backend.BackendError, match="no CPUs"):
+        list(backend.run_tasks(abs, [-1, -2], backend="ray"))
+
+
+def test_the_store_reuses_only_intact_objects_and_places_them_once(tmp_path):
+    """A marker over files that no longer hold the bytes it lists (a machine that went
+    down before its writes reached the disk) is not reused; placing an object twice (a
+    run interrupted after placing, rerun on the same folder) leaves no stray files."""
+    store = prep._Progress(tmp_path / "benchmark")
+    result = {"row": {"name": "a", "candidates": 2},
+              "files": {"annotations/a_c.npy": b"centres", "images/a/render0.exr": b"depth"}}
+    store.put("a", "fp", result)
+    assert store.row("a", "fp") == result["row"] and store.row("a", "other") is None
+    root = tmp_path / "benchmark"
+    for _ in range(2):
+        store.place("a", root)
+    assert sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()) == \
+        ["annotations/a_c.npy", "images/a/render0.exr"]
+    assert (root / "annotations" / "a_c.npy").read_bytes() == b"centres"
+    (store.dir / "a" / "images" / "a" / "render0.exr").write_bytes(b"dep")      # truncated
+    assert store.row("a", "fp") is None
+    store.put("a", "fp", result)
+    (store.dir / "a" / "annotations" / "a_c.npy").unlink()                     # lost
+    assert store.row("a", "fp") is None
+
+
+def test_the_fingerprint_covers_the_code_and_the_libraries(monkeypatch):
+    job = {"name": "a", "split": "train", "mesh": b"v 0 0 0\n", "parts": None, "mass": 0.1, "n_pairs": 4,
+           "n_views": 2, "seed": 3, "index": 0}
+    base = prep.job_fingerprint(job)
+    assert "open3d" in prep._LIBRARIES            # the depth renderer and the ray caster
+    prep._code_digest.cache_clear()
+    monkeypatch.setattr(prep, "_LIBRARIES", prep._LIBRARIES[:-1])
+    try:
+        assert prep.job_fingerprint(job) != base
+    finally:
+        prep._code_digest.cache_clear()

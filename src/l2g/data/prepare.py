@@ -19,6 +19,7 @@ import hashlib
 import json
 import os
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -85,7 +86,7 @@ ROW_COLUMNS = ["name", "parts", "candidates", "positives", *(f"status_{s}" for s
 #: stage's dvc.yaml dependencies) and the libraries that compute them.
 _CODE = ("geometry.py", "objects", "sim", "data/annotation.py", "data/views.py", "data/layout.py",
          "data/prepare.py")
-_LIBRARIES = ("numpy", "scipy", "trimesh", "manifold3d", "rtree", "pybullet", "OpenEXR")
+_LIBRARIES = ("numpy", "scipy", "trimesh", "manifold3d", "rtree", "pybullet", "open3d", "OpenEXR")
 
 
 @functools.cache
@@ -98,6 +99,7 @@ def _code_digest() -> str:
         for f in sorted(path.rglob("*") if path.is_dir() else [path]):
             if f.is_file() and "__pycache__" not in f.parts and f.suffix != ".pyc":
                 h.update(f.relative_to(package).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    h.update(f"python=={sys.version}\0".encode())
     for lib in _LIBRARIES:
         try:
             h.update(f"{lib}=={metadata.version(lib)}\0".encode())
@@ -108,9 +110,10 @@ def _code_digest() -> str:
 
 def job_fingerprint(job: dict) -> str:
     """What an object's files are a function of: every field of its job (the mesh's and
-    given parts' bytes included), the code and the library versions.  A finished object
-    is reused only under the same fingerprint, so a changed parameter, object or line
-    of code never reuses stale work."""
+    given parts' bytes included), the code `prepare` runs (``_CODE``), Python's version and
+    those of the libraries that compute the files (``_LIBRARIES``).  A finished object is
+    reused only under the same fingerprint, so a changed parameter, object, line of that
+    code or listed version never reuses stale work."""
     h = hashlib.sha256(_code_digest().encode())
     h.update(json.dumps({k: v for k, v in job.items() if k not in ("mesh", "parts")}, sort_keys=True).encode())
     h.update(hashlib.sha256(job["mesh"]).digest())
@@ -129,12 +132,22 @@ class _Progress:
         self.dir = root.parent / f".{root.name}.partial"
 
     def row(self, name: str, fingerprint: str) -> dict | None:
-        """The summary row of a finished object, None unless it finished under this fingerprint."""
+        """The summary row of a finished object, None unless it finished under this
+        fingerprint and its files are still the bytes its marker lists (a machine that
+        went down before its writes reached the disk leaves files that do not match)."""
         try:
             done = json.loads((self.dir / f"{name}.json").read_text(encoding="utf-8"))
         except (OSError, ValueError):
             return None
-        if done.get("fingerprint") != fingerprint or not (self.dir / name).is_dir():
+        if done.get("fingerprint") != fingerprint or not isinstance(done.get("files"), dict):
+            return None
+        folder = self.dir / name
+        try:
+            present = {f.relative_to(folder).as_posix() for f in folder.rglob("*") if f.is_file()}
+            if present != set(done["files"]) or any(
+                    _sha256((folder / rel).read_bytes()) != digest for rel, digest in done["files"].items()):
+                return None
+        except OSError:
             return None
         return done["row"]
 
@@ -150,7 +163,8 @@ class _Progress:
         marker.unlink(missing_ok=True)
         shutil.rmtree(final, ignore_errors=True)
         os.rename(tmp, final)
-        text = json.dumps({"fingerprint": fingerprint, "row": result["row"]})
+        text = json.dumps({"fingerprint": fingerprint, "row": result["row"],
+                           "files": {rel: _sha256(data) for rel, data in result["files"].items()}})
         marker_tmp = marker.with_name(f".{marker.name}.{os.getpid()}.tmp")
         marker_tmp.write_text(text, encoding="utf-8")
         os.replace(marker_tmp, marker)
@@ -167,6 +181,8 @@ class _Progress:
                 continue
             dest = root / src.relative_to(src_dir)
             dest.parent.mkdir(parents=True, exist_ok=True)
+            if dest.is_file() and os.path.samefile(src, dest):
+                continue          # placed by an interrupted run already (a rename onto it would do nothing)
             tmp = dest.with_name(f".{dest.name}.{os.getpid()}.tmp")
             tmp.unlink(missing_ok=True)
             try:
@@ -177,6 +193,10 @@ class _Progress:
 
     def remove(self) -> None:
         shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
 
 
 def _object_done(name: str) -> None:

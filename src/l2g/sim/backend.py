@@ -27,6 +27,8 @@ import logging
 import multiprocessing as mp
 import os
 import socket
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 import sys
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
@@ -59,11 +61,6 @@ def check_workers(workers: int) -> int:
     return int(workers)
 
 
-def _call(fn: Callable, item: tuple[int, Any]) -> tuple[int, Any]:
-    i, task = item
-    return i, fn(task)
-
-
 def run_tasks(fn: Callable[[Any], Any], tasks: Sequence, *, workers: int = 1, backend: str = "local",
               address: str | None = None, initializer: Callable[[Any], None] | None = None,
               shared: Any = None, max_in_flight: int | None = None) -> Iterator[tuple[int, Any]]:
@@ -89,9 +86,24 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Sequence, *, workers: int = 1, ba
             if initializer is not None:
                 initializer(None)
     else:
-        pool_args = dict(initializer=initializer, initargs=(shared,)) if initializer is not None else {}
-        with mp.get_context("spawn").Pool(min(workers, len(tasks)), **pool_args) as pool:
-            yield from pool.imap_unordered(functools.partial(_call, fn), enumerate(tasks))
+        yield from _run_pool(fn, tasks, workers, initializer, shared)
+
+
+def _run_pool(fn, tasks, workers, initializer, shared):
+    """The local pool: spawned processes; a worker that dies (killed, out of memory)
+    stops the run with one line instead of leaving it waiting for its result."""
+    with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=mp.get_context("spawn"),
+                             initializer=initializer, initargs=(shared,) if initializer is not None else ()) as pool:
+        futures = {pool.submit(fn, task): i for i, task in enumerate(tasks)}
+        try:
+            for future in as_completed(futures):
+                yield futures[future], future.result()
+        except BrokenProcessPool:
+            raise BackendError("a local simulation worker process died (killed, or out of memory?); "
+                               "rerun, with fewer workers if memory is short") from None
+        finally:                   # a caller that stops early (or an error) cancels the rest
+            for future in futures:
+                future.cancel()
 
 
 # --------------------------------------------------------------------------- ray
@@ -168,7 +180,7 @@ def _crash_once(marker: str) -> None:
         os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
     except FileExistsError:
         return
-    os._exit(1)  # the worker process dies mid-task, as a killed node's would
+    os._exit(1)  # the worker process dies in its task (before the simulation starts), as a killed one would
 
 
 def _ray_task(fn, initializer, shared_box, task, crash_marker):
@@ -195,11 +207,14 @@ def _run_ray(fn, tasks, workers, address, initializer, shared, max_in_flight):
     if not tasks:
         return
     ray = connect(workers, address)
+    cpus = int(ray.cluster_resources().get("CPU", 0))
+    if cpus < 1:     # its tasks would wait for a CPU forever, in silence
+        raise BackendError("the Ray cluster has no CPUs to run simulations on (a head started with "
+                           "--num-cpus 0 and no worker joined yet?): `ray start --address=HEAD:6379` on a machine")
     remote = _remote(ray)
     shared_box = [ray.put(shared)] if initializer is not None else None
     if max_in_flight is None:
-        cpus = int(ray.cluster_resources().get("CPU", workers))
-        max_in_flight = IN_FLIGHT_PER_CPU * max(cpus, 1)
+        max_in_flight = IN_FLIGHT_PER_CPU * cpus
     pending: dict = {}
     todo = iter(enumerate(tasks))
 
@@ -225,10 +240,14 @@ def _run_ray(fn, tasks, workers, address, initializer, shared, max_in_flight):
 
 def _get(ray, ref):
     """A task's result; a task's own exception comes through as itself (Ray's error is an
-    instance of it, e.g. a ValueError); a task that lost every attempt, in one line."""
+    instance of it, e.g. a ValueError); Ray's own failures (a task whose worker died on
+    every attempt, a lost object, out of memory, a node that cannot set up the job's
+    environment), in one line."""
     try:
         return ray.get(ref)
-    except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
-            ray.exceptions.ObjectLostError) as exc:
+    except ray.exceptions.RayTaskError:
+        raise
+    except ray.exceptions.RayError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise BackendError(f"a simulation task failed {MAX_RETRIES + 1} times on the Ray cluster: {first}") from None
+        raise BackendError(f"a simulation task failed on the Ray cluster ({type(exc).__name__}; a task whose "
+                           f"worker died is retried {MAX_RETRIES} times): {first}") from None
