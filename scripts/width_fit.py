@@ -8,7 +8,12 @@ on training views and lower on test views says generalisation; lower on both, un
 Run from a checkout with the gpnet benchmark prepared (data/gpnet/benchmark); every 4th
 training object and every validation and test object, views 0-1, 1024 points, seed 0.
 """
-import sys, numpy as np, pandas as pd, torch
+import sys
+
+import numpy as np
+import pandas as pd
+import torch
+
 from l2g.data.layout import GPNetData
 from l2g.evaluate import predict_views
 from l2g.diagnostics import object_errors
@@ -25,7 +30,8 @@ for label, path in [(a.split("=")[0], a.split("=")[1]) for a in sys.argv[1:]]:
     for split, (shapes, views) in sets.items():
         recs = predict_views(model, data, shapes, views, 1024, 0, progress=False)
         for r in recs:
-            if len(r["centers"]) == 0: continue
+            if len(r["centers"]) == 0:
+                continue
             e = object_errors(r["centers"], r["quaternions"], r["widths"], data.grasps(r["shape"]))
             m = e["matched"]
             out.append(pd.DataFrame({"model": label, "split": split, "shape": r["shape"],

@@ -27,9 +27,9 @@ import logging
 import multiprocessing as mp
 import os
 import socket
+import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-import sys
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
