@@ -632,3 +632,23 @@ def test_tiny_weights_are_flushed_on_load_and_only_they(tmp_path):
             assert torch.equal(a, b), name                                 # nothing else moves
     assert checkpoint.flush_tiny_(model) is model and model.cls_head[0].weight[0, 3] == 0
     assert model.cls_head[0].weight[0, 4] != 0
+
+
+@pytest.mark.parametrize("fusion", ["before_pool", "after_pool"])
+def test_grasps_sharing_a_first_contact_are_convolved_once_with_the_same_logits(fusion):
+    """_classify_contacts gathers each distinct c1 once: the logits and every gradient are
+    those of one neighbourhood per grasp (mutation: rows mapped to the wrong c1)."""
+    model = small_model(classifier_fusion=fusion)
+    torch.manual_seed(2)
+    xyz = torch.rand(200, 3) - 0.5
+    point_feats = torch.randn(1, 200, 128, requires_grad=True)
+    distinct = xyz[torch.randperm(200)[:6]]
+    c1 = distinct[torch.tensor([0, 3, 3, 1, 5, 0, 2, 4, 3])]              # pitches share c1
+    c2, cos = torch.rand(9, 3) - 0.5, torch.rand(9) * 2 - 1
+    once = model._classify_contacts(c1, c2, cos, xyz, point_feats)
+    each = model._classify(model._neighbour_feats(c1, xyz, point_feats), c1, c2, cos)
+    torch.testing.assert_close(once, each, rtol=1e-5, atol=1e-5)
+    g_once = torch.autograd.grad(once.sum(), [point_feats, model.cls_pool.conv.weight])
+    g_each = torch.autograd.grad(each.sum(), [point_feats, model.cls_pool.conv.weight])
+    for a, b in zip(g_once, g_each):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)

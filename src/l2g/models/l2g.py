@@ -230,13 +230,16 @@ class NeighbourhoodConv(nn.Module):
         c_out, c_in, _, k = w.shape
         return w[:, :, 0, :].permute(0, 2, 1).reshape(c_out, k * c_in)
 
-    def forward(self, nbr_feats: torch.Tensor, added: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(self, nbr_feats: torch.Tensor, added: torch.Tensor | None = None,
+                rows: torch.Tensor | None = None) -> torch.Tensor:
         """(..., K, C) features of the K nearest points, nearest first -> (..., C).
 
         ``added`` (..., C), optional: a feature added to every neighbour before the
         convolution (the original classifier's grasp embedding).  The convolution is
         linear before its ReLU, so it enters as one product with the kernel summed over
         the K ranks, the same numbers as adding it to each of the K rows.
+        ``rows`` (R,), optional: output row r is neighbourhood ``rows[r]`` (grasps that
+        share a first contact share its neighbourhood: convolved once, then repeated).
         """
         c_out, c_in, _, k = self.conv.weight.shape
         if nbr_feats.shape[-2] < k:
@@ -244,6 +247,8 @@ class NeighbourhoodConv(nn.Module):
             nbr_feats = torch.cat([nbr_feats, pad], dim=-2)
         flat = nbr_feats.reshape(*nbr_feats.shape[:-2], k * c_in)
         pre = F.linear(flat, self.kernel(), self.conv.bias)
+        if rows is not None:
+            pre = pre[..., rows, :]
         if added is not None:
             pre = pre + F.linear(added, self.conv.weight[:, :, 0, :].sum(-1))
         return F.relu(pre)
@@ -389,17 +394,27 @@ class L2G(nn.Module):
         return torch.tanh(self.reg_c2(h)), torch.tanh(self.reg_cos(h))[:, 0]
 
     def _classify(self, nbr: torch.Tensor, c1: torch.Tensor, c2: torch.Tensor,
-                  cos: torch.Tensor) -> torch.Tensor:
-        """Logits (C,) of grasps given as normalised contacts and pitch cosines."""
+                  cos: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """Logits (C,) of grasps given as normalised contacts and pitch cosines; ``nbr``
+        holds the neighbourhood of each grasp's c1, or (with ``rows``, (C,)) of each
+        distinct c1, grasp i reading ``nbr[:, rows[i]]``."""
         grasp = [c2, cos[:, None]]
         if self.config["classifier_variant"]:
             grasp.insert(0, c1)
         emb = self.cls_grasp_mlp(torch.cat(grasp, dim=-1))
         if self.config["classifier_fusion"] == "before_pool":
-            h = self.cls_pool(nbr, added=emb[None])[0]
+            h = self.cls_pool(nbr, added=emb[None], rows=rows)[0]
         else:
-            h = self.cls_pool(nbr)[0] + emb
+            h = self.cls_pool(nbr, rows=rows)[0] + emb
         return self.cls_head(h)[:, 0]
+
+    def _classify_contacts(self, c1: torch.Tensor, c2: torch.Tensor, cos: torch.Tensor,
+                           xyz: torch.Tensor, point_feats: torch.Tensor) -> torch.Tensor:
+        """Logits (C,) of grasps on a cloud: the pitches of one contact pair share c1, so
+        each distinct c1's neighbourhood is gathered and convolved once (ground-truth sets
+        hold ~2.5 grasps per first contact; the same numbers as one per grasp)."""
+        distinct, rows = torch.unique(c1.detach(), dim=0, return_inverse=True)
+        return self._classify(self._neighbour_feats(distinct, xyz, point_feats), c1, c2, cos, rows=rows)
 
     # ----------------------------------------------------------------- training
     def loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -443,8 +458,7 @@ class L2G(nn.Module):
             if not (labels.shape[0] == b["cls_cos"].numel() == cls_contacts.shape[0]):
                 raise ValueError("batch: cls_contacts, cls_cos and cls_labels differ in length")
             cc1, cc2 = cls_contacts[:, 0] / norm, cls_contacts[:, 1] / norm
-            logits = self._classify(self._neighbour_feats(cc1, xyz, point_feats),
-                                    cc1, cc2, b["cls_cos"].reshape(-1))
+            logits = self._classify_contacts(cc1, cc2, b["cls_cos"].reshape(-1), xyz, point_feats)
             bce = F.binary_cross_entropy_with_logits(logits, labels)
             with torch.no_grad():
                 pred = (logits >= 0).float()
@@ -490,7 +504,7 @@ class L2G(nn.Module):
             xyz = f(pts) / self.normalizer
             c1, c2 = f(contacts[:, 0]) / self.normalizer, f(contacts[:, 1]) / self.normalizer
             point_feats, _ = self._encode(xyz)
-            logits = self._classify(self._neighbour_feats(c1, xyz, point_feats), c1, c2, f(cos))
+            logits = self._classify_contacts(c1, c2, f(cos), xyz, point_feats)
         finally:
             self.train(was_training)
         return torch.sigmoid(logits).double().cpu().numpy()
