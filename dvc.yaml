@@ -89,6 +89,7 @@ stages:
       - train.cls_grasps
       - train.cls_positive_ratio
       - pretrain.deco_dynamic_graph
+      - pretrain.deco_local_conv
       - l2g
       - scales.smoke.train
       - scales.smoke.l2g
@@ -134,6 +135,7 @@ stages:
       - train.cls_grasps
       - train.cls_positive_ratio
       - pretrain.deco_dynamic_graph
+      - pretrain.deco_local_conv
       - gpnet
       - scales.smoke.train
       - scales.smoke.gpnet
