@@ -107,13 +107,12 @@ l2g:
   # ~17 min per L2G run.  With 12 its classifier BCE was still falling fast, with 24 it
   # still fell 5 % over the last fifth.
   epochs_factor: 3
-  # The original (antoalli/L2G) adds the classifier's grasp embedding to each neighbour
-  # feature before the pooling convolution and its ReLU, and initialises the regressor
-  # and classifier layers kaiming-normal with zero bias: before_pool / kaiming.  The
-  # committed results were trained as after_pool / torch (PyTorch's default init);
-  # they stay the default until both benchmarks are rerun with the original's choice.
-  classifier_fusion: after_pool
-  init: torch
+  # As the original (antoalli/L2G) builds it: the classifier's grasp embedding is added to
+  # each neighbour feature before the pooling convolution and its ReLU (before_pool), and
+  # the regressor and classifier layers start kaiming-normal with zero bias (kaiming).
+  # after_pool / torch (PyTorch's default init) are the ablations (docs/findings.md).
+  classifier_fusion: before_pool
+  init: kaiming
 
 gpnet:
   grid_size: 10
@@ -144,5 +143,5 @@ scales:
     pretrain: {n_points: 2048, epochs: 100, batch_size: 32, deco_dynamic_graph: true}
     train: {n_points: 4096, epochs: 400, views_per_epoch: 195, lr: 0.0001, lr_halve_every: 100, val_views: 5, temperature_lr: 0.0001}
     gpnet: {max_proposals_train: 4000}
-    l2g: {epochs_factor: 1, classifier_fusion: before_pool, init: kaiming}
+    l2g: {epochs_factor: 1}
     evaluate: {n_points: 4096}
