@@ -48,9 +48,11 @@ pretrain:
   # to DeCo trained from scratch.
   deco_dynamic_graph: false
   # DeCo's local convolution. gpdnet: GPDNet's edge-conditioned rank-11 convolution (kNN-8,
-  # edge weights exp(-d^2/10), self loop, / 9), DeCo as published; mean_edgeconv: a
-  # mean-aggregated EdgeConv, the ablation every committed result was trained with (kept
-  # until a rerun). One encoder forward+backward, 1024 points, 1 thread (CPU time, two runs,
+  # edge weights exp(-d^2/10), self loop, / 9), DeCo as published (the paper scale's);
+  # mean_edgeconv: a mean-aggregated EdgeConv, the default scale's: on GPNet's objects at
+  # this scale (one seed) gpdnet trained to the same losses with 15 points less simulation
+  # success at top 10 %, at 2x the training and 3.6x the pretraining time (docs/findings.md,
+  # learning curve). One encoder forward+backward, 1024 points, 1 thread (CPU time, two runs,
   # under nice on a busy 2-core machine: compare the ratios): xyz graphs 0.15-0.17 s
   # mean_edgeconv vs 0.72-0.96 s gpdnet (5-6x), dynamic graphs 0.20-0.26 s vs 0.74-1.05 s
   # (~4x); 1.49 M vs 1.94 M encoder parameters (local convolutions 118 k vs 570 k).
@@ -151,7 +153,7 @@ scales:
     evaluate: {views: 2, n_points: 256, figure_objects: 2}
   paper:
     prepare: {pairs_per_object: 7500, train_views: 100, test_views: 5, n_pretrain_shapes: 1000}
-    pretrain: {n_points: 2048, epochs: 100, batch_size: 32, deco_dynamic_graph: true}
+    pretrain: {n_points: 2048, epochs: 100, batch_size: 32, deco_dynamic_graph: true, deco_local_conv: gpdnet}
     train: {n_points: 4096, epochs: 400, views_per_epoch: 195, lr: 0.0001, lr_halve_every: 100, val_views: 5, temperature_lr: 0.0001}
     gpnet: {max_proposals_train: 4000}
     l2g: {epochs_factor: 1}
