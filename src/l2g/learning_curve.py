@@ -155,8 +155,6 @@ def pretrained_encoder(params_file: str | Path, benchmark: str, options: dict, r
     when there are none; else pretrained here once (with the benchmark's data, pretraining
     budget and ``seed``, as the pretrain_deco stage does) and reused; its probe metrics go
     beside it, under reports/<benchmark>/variants/<those options>/."""
-    import json
-
     own = Study(benchmark, Path(root))
     name = encoder_variant(options)
     if not name:
@@ -178,7 +176,7 @@ def pretrained_encoder(params_file: str | Path, benchmark: str, options: dict, r
     import torch
 
     from l2g.data.layout import GPNetData
-    from l2g.pretraining import pretrain_and_probe, pretraining_clouds
+    from l2g.pretraining import pretrain_and_probe, pretraining_clouds, write_pretrain_metrics
 
     torch.set_num_threads(params.pretrain.threads)
     shapes, probe = pretraining_clouds(GPNetData(own.data_root), own.pretrain_shapes, params.pretrain, params.seed)
@@ -186,13 +184,7 @@ def pretrained_encoder(params_file: str | Path, benchmark: str, options: dict, r
     print(f"pretraining DeCo ({name}) -> {path}", flush=True)
     t0 = time.perf_counter()
     result = pretrain_and_probe(shapes, probe, params.pretrain, params.seed, path)
-    metrics_out = {"denoise_loss_final": result["history"]["denoise"][-1],
-                   "contrastive_loss_final": result["history"]["contrastive"][-1],
-                   "probe_accuracy_pretrained": result["probe_pretrained"],
-                   "probe_accuracy_random": result["probe_random"],
-                   "seconds": round(time.perf_counter() - t0, 1)}
-    study.pretrain_metrics.parent.mkdir(parents=True, exist_ok=True)
-    study.pretrain_metrics.write_text(json.dumps(metrics_out, indent=2) + "\n")
+    metrics_out = write_pretrain_metrics(result, time.perf_counter() - t0, study.pretrain_metrics)
     print(f"pretrained in {metrics_out['seconds']:.0f} s", flush=True)
     return path
 

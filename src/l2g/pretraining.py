@@ -21,6 +21,9 @@ are mostly ``shapenetsem``, so that baseline is high there).
 """
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import torch
@@ -134,3 +137,16 @@ def pretrain_and_probe(shapes: list, probe: dict, p: Pretrain, seed: int, out_pa
             "probe_random": probe_accuracy(random_init, probe),
             # NaN accuracies come with a reason; the majority rate is the chance level to beat
             "probe_note": probe_note(probe), "probe_majority": _majority(probe)}
+
+
+def write_pretrain_metrics(result: dict, seconds: float, path: str | Path) -> dict:
+    """The pretraining's metrics file (final losses, probe accuracies, wall time) from
+    :func:`pretrain_and_probe`'s result; returns what it wrote."""
+    metrics = {"denoise_loss_final": float(result["history"]["denoise"][-1]),
+               "contrastive_loss_final": float(result["history"]["contrastive"][-1]),
+               "probe_accuracy_pretrained": float(result["probe_pretrained"]),
+               "probe_accuracy_random": float(result["probe_random"]),
+               "seconds": round(seconds, 1)}
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(metrics, indent=2) + "\n")
+    return metrics
