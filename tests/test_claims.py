@@ -249,3 +249,38 @@ def test_drop_uses_one_seed_draw_per_method_for_both_columns():
     assert two == pytest.approx(one, rel=1e-9) and one[0] == pytest.approx(0.3)
     claim = C.more_stable(("L2G", shifted), {"GPNet": seeded(dropping, dropping)}, seed=0)
     assert claim.verdict == C.HOLDS
+
+
+# --------------------------------------------------------------------------- what would decide
+def _claim(rule: str, *intervals) -> C.Claim:
+    return C.Claim("k", "k", rule, [C.Quantity(f"q{i}", e, lo, hi) for i, (e, lo, hi) in enumerate(intervals)])
+
+
+def test_samples_to_decide_narrows_each_interval_as_one_over_root_n():
+    # 2 [-1, 5]: the lower half-width 3 must shrink to the gap 2, (3/2)^2 = 2.25 times the samples
+    assert C.samples_to_decide(_claim("every", (2.0, -1.0, 5.0))) == (2.25, C.HOLDS)
+    # below the threshold the upper half-width counts: -2 [-9, 1] -> (3/2)^2, does not hold
+    assert C.samples_to_decide(_claim("every", (-2.0, -9.0, 1.0))) == (2.25, C.FAILS)
+    # an estimate on its threshold is never decided; a decided claim needs nothing more
+    assert C.samples_to_decide(_claim("every", (0.0, -1.0, 1.0))) == (np.inf, C.INCONCLUSIVE)
+    assert C.samples_to_decide(_claim("every", (2.0, 1.0, 3.0))) == (1.0, C.HOLDS)
+
+
+def test_samples_to_decide_follows_the_claims_rule():
+    # above already, above at 4x, above at 9x, below at 16x
+    qs = [(2.0, 1.0, 3.0), (1.0, -1.0, 2.0), (1.0, -2.0, 2.0), (-1.0, -2.0, 3.0)]
+    # every: the one quantity below decides first that it does not hold ... at 16x
+    assert C.samples_to_decide(_claim("every", *qs)) == (16.0, C.FAILS)
+    # most (4 quantities): 3 above at 9x, more than half
+    assert C.samples_to_decide(_claim("most", *qs)) == (9.0, C.HOLDS)
+    # every, without the one below: holds once all three are above, at 9x
+    assert C.samples_to_decide(_claim("every", *qs[:3])) == (9.0, C.HOLDS)
+
+
+def test_the_first_seeds_verdict_survives_the_claims_csv(tmp_path):
+    one = _claim("every", (2.0, -1.0, 5.0))
+    several = C.Claim("s", "s", "every", [C.Quantity("q", 2.0, 1.0, 3.0)], first_seed=(0, C.INCONCLUSIVE))
+    C.claims_table([one, several]).to_csv(tmp_path / "claims.csv", index=False)
+    back = {c.key: c for c in C.claims_from_table(pd.read_csv(tmp_path / "claims.csv"))}
+    assert back["k"].first_seed is None and back["s"].first_seed == (0, C.INCONCLUSIVE)
+    assert back["s"].verdict == C.HOLDS

@@ -170,6 +170,9 @@ def test_build_report(evaluated):
     md = (rep / "tables.md").read_text()
     assert "## Claims" in md and "Decision rule" in md and "nan" not in md.lower()
     assert "## Verdicts" in md and md.index("## Verdicts") < md.index("### Table 5.1")
+    assert "seed 0 alone" not in md                           # one seed: no first-seed column
+    stability = next(line for line in md.splitlines() if line.startswith("| L2G-DeCo's simulation success stays"))
+    assert stability.endswith("| never (an estimate on its threshold) |")      # no drop: estimate 0
     assert md.count("**rule-based success**") >= 3
     assert "top10" not in md.replace("`", "") and "k10" not in md      # columns read "top 10 %", "first 10"
     metrics = json.loads((rep / "metrics.json").read_text())
@@ -240,6 +243,11 @@ def test_several_seeds_are_read_together(evaluated):
     assert l2g["top10"].to_numpy() == pytest.approx([levels["l2g_deco"] + 0.05 + 0.05] * 3)
     md = (tmp_path / "two" / "tables.md").read_text()
     assert "seeds 0, 1" in md and "| seed 0 alone |" in md
+    # the first seed's verdicts travel in claims.csv, so the README's answer shows them too
+    claims = pd.read_csv(tmp_path / "two" / "claims.csv")
+    assert set(claims["first_seed"]) == {0} and claims["first_seed_verdict"].notna().all()
+    from l2g.readme import answer_block
+    assert "| seed 0 alone |" in answer_block(tmp_path / "two")
 
 
 def test_the_headline_runs_must_be_listed(evaluated):

@@ -90,6 +90,8 @@ class Claim:
     rule: str                    # "every" or "most"
     quantities: list
     unit: str = "pp"             # "pp" (percentage points of a fraction) or "x" (ratio)
+    #: with several seeds: (the first seed, the verdict that seed's models alone give)
+    first_seed: tuple[int, str] | None = None
 
     @property
     def verdict(self) -> str:
@@ -104,6 +106,34 @@ class Claim:
         above = sum(v > t for v, t in vals)
         ok = above == len(vals) if self.rule == "every" else above > len(vals) / 2
         return HOLDS if ok else FAILS
+
+
+def samples_to_decide(claim: Claim) -> tuple[float, str]:
+    """How many times its samples (seeds x objects) an undecided claim would need to be
+    decided, and the verdict it would then reach: each interval narrowed as 1/sqrt(n)
+    about its estimate (the estimates staying where they are), the smallest growth at
+    which :func:`decide` gives holds or does not hold.  (1.0, verdict) for a decided claim;
+    (inf, inconclusive) when no growth decides it (an estimate on its threshold)."""
+    if claim.verdict != INCONCLUSIVE:
+        return 1.0, claim.verdict
+
+    def growth(q: Quantity) -> float:       # the growth at which q's interval clears its threshold
+        gap = q.estimate - q.threshold
+        if np.isnan(gap) or gap == 0:
+            return np.inf
+        half = q.estimate - q.low if gap > 0 else q.high - q.estimate
+        return max((half / abs(gap)) ** 2, 1.0)
+
+    def side(q: Quantity, f: float) -> str:
+        if growth(q) > f:
+            return "undecided"
+        return "above" if q.estimate > q.threshold else "below"
+
+    for f in sorted({growth(q) for q in claim.quantities} - {np.inf}):
+        verdict = decide([side(q, f) for q in claim.quantities], claim.rule)
+        if verdict != INCONCLUSIVE:
+            return float(f), verdict
+    return np.inf, INCONCLUSIVE
 
 
 def decide(sides: list[str], rule: str) -> str:
@@ -275,11 +305,14 @@ def faster(fast: tuple[str, pd.Series], slow: tuple[str, pd.Series], seed: int, 
 
 def claims_table(claims: list[Claim]) -> pd.DataFrame:
     """One row per quantity: claim, text, rule, verdict, thesis_verdict, quantity, estimate,
-    ci_low, ci_high, threshold, side, thesis, unit."""
+    ci_low, ci_high, threshold, side, thesis, unit, first_seed, first_seed_verdict (empty
+    with one seed)."""
     return pd.DataFrame([{"claim": c.key, "text": c.text, "rule": c.rule, "verdict": c.verdict,
                           "thesis_verdict": c.thesis_verdict, "quantity": q.label, "estimate": q.estimate,
                           "ci_low": q.low, "ci_high": q.high, "threshold": q.threshold, "side": q.side,
-                          "thesis": q.thesis, "unit": c.unit}
+                          "thesis": q.thesis, "unit": c.unit,
+                          "first_seed": c.first_seed[0] if c.first_seed else None,
+                          "first_seed_verdict": c.first_seed[1] if c.first_seed else None}
                          for c in claims for q in c.quantities])
 
 
@@ -288,7 +321,9 @@ def claims_from_table(table: pd.DataFrame) -> list[Claim]:
     out = []
     for key, rows in table.groupby("claim", sort=False):
         first = rows.iloc[0]
+        alone = (int(first["first_seed"]), first["first_seed_verdict"]) if pd.notna(
+            first.get("first_seed")) else None
         out.append(Claim(key, first["text"], first["rule"],
                          [Quantity(r.quantity, r.estimate, r.ci_low, r.ci_high, r.threshold, r.thesis)
-                          for r in rows.itertuples()], unit=first["unit"]))
+                          for r in rows.itertuples()], unit=first["unit"], first_seed=alone))
     return out

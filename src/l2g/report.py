@@ -246,22 +246,35 @@ def _claim_format(claim: C.Claim):
     return pp
 
 
-def verdicts_markdown(claims: list[C.Claim], first_seed: tuple[int, list[C.Claim]] | None = None) -> str:
-    """One line per claim: its verdict and the quantity that decides it, with its interval;
-    with ``first_seed`` ((seed, its claims), when several seeds were run) also the verdict
-    that seed alone gives."""
+def _to_decide(claim: C.Claim) -> str:
+    growth, verdict = C.samples_to_decide(claim)
+    if claim.verdict != C.INCONCLUSIVE:
+        return ""
+    return "never (an estimate on its threshold)" if not np.isfinite(growth) else f"~{growth:.1f}x: {verdict}"
+
+
+def verdicts_markdown(claims: list[C.Claim]) -> str:
+    """One line per claim: its verdict, the verdict its first seed alone gives (several
+    seeds), the quantity that decides it with its interval, and for an inconclusive claim
+    the growth in seeds x objects that would decide it (:func:`l2g.claims.samples_to_decide`)."""
     rows = []
-    alone = {c.key: c.verdict for c in first_seed[1]} if first_seed else {}
+    several = next((c.first_seed[0] for c in claims if c.first_seed), None)
     for c in claims:
         fmt = _claim_format(c)
         # The quantity nearest to its threshold (relative to its interval) decides the verdict.
         q = min(c.quantities, key=lambda q: abs(q.estimate - q.threshold) / max(q.high - q.low, 1e-12)
                 if not np.isnan(q.estimate) else np.inf)
-        rows.append([c.text, f"**{c.verdict}**", *([alone.get(c.key, "")] if first_seed else []),
+        rows.append([c.text, f"**{c.verdict}**", *([c.first_seed[1] if c.first_seed else ""]
+                                                      if several is not None else []),
                      f"{sum(x.side == 'above' for x in c.quantities)} of "
-                     f"{len(c.quantities)}", q.label, f"{fmt(q.estimate)} [{fmt(q.low)}, {fmt(q.high)}]"])
-    return markdown_table(["claim", "verdict", *([f"seed {first_seed[0]} alone"] if first_seed else []),
-                           "quantities above threshold", "closest call", "ours [95 % CI]"], rows)
+                     f"{len(c.quantities)}", q.label, f"{fmt(q.estimate)} [{fmt(q.low)}, {fmt(q.high)}]",
+                     _to_decide(c)])
+    return (markdown_table(["claim", "verdict", *([f"seed {several} alone"] if several is not None else []),
+                            "quantities above threshold", "closest call", "ours [95 % CI]",
+                            "seeds x objects to decide"], rows)
+            + "\n*Seeds x objects to decide*: for an inconclusive claim, how many times today's seeds x "
+            "objects would decide it, and how, were its estimates to stay and its intervals narrow as "
+            "1/sqrt(n).\n")
 
 
 def write_tables(tables: dict[str, tuple[str, pd.DataFrame]], out_dir: str | Path,
@@ -543,11 +556,11 @@ def build_report(params, study, out_dir: str | Path | None = None) -> dict:
     no_positives = objects_without_positives(pd.read_csv(objects_csv)) if objects_csv.is_file() else None
     timing_per_object = _read(study.timing_per_object)
     claims = build_claims(params, runs, per_view, timing_per_object, thesis)
-    claims_df = C.claims_table(claims)
-    first_seed = None    # several seeds: each verdict beside the one the first seed alone gives
-    if len(seeds) > 1:
+    if len(seeds) > 1:   # several seeds: each verdict beside the one the first seed alone gives
         alone = {k: pv[pv["seed"] == seeds[0]].drop(columns="seed") for k, pv in per_view.items()}
-        first_seed = (seeds[0], build_claims(params, runs, alone, timing_per_object, thesis))
+        first = {c.key: c.verdict for c in build_claims(params, runs, alone, timing_per_object, thesis)}
+        claims = [dataclasses.replace(c, first_seed=(seeds[0], first[c.key])) for c in claims]
+    claims_df = C.claims_table(claims)
 
     tables = {
         "table_5_1": ("Table 5.1: test objects", t51),
@@ -574,7 +587,7 @@ def build_report(params, study, out_dir: str | Path | None = None) -> dict:
     closer = closer_protocol(protocols, t51, runs.name(l2g))
     sections = [
         "# Results\n", notes,
-        "## Verdicts\n", verdicts_markdown(claims, first_seed),
+        "## Verdicts\n", verdicts_markdown(claims),
         f"Figures: `reports/{params.benchmark}/figures/` (Tables 5.1-5.4 as bars with 95 % intervals, precision-coverage, "
         "training curves per run, Figure 5.1, outcomes by object).\n",
         shaped_markdown(t51, tables["table_5_1"][0]),
