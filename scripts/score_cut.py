@@ -1,0 +1,28 @@
+"""Each test view's best L2G score before the 0.5 cut, for a few checkpoints on GPNet's objects
+(docs/findings.md, "The original's model on GPNet's objects, three seeds").
+
+    python scripts/score_cut.py release/gpnet/l2g_deco.pt models/gpnet/l2g_deco_seed1.pt
+"""
+import sys
+
+import numpy as np
+import torch
+
+from l2g.data.layout import GPNetData
+from l2g.evaluate import view_inputs
+from l2g.train import load_model
+
+torch.set_num_threads(1)
+data = GPNetData("data/gpnet/benchmark")
+inputs = view_inputs(data, data.test_shapes, 5, 1024, 0)
+for path in sys.argv[1:]:
+    model, _ = load_model(path)
+    model.config["score_threshold"] = 0.0          # keep every grasp; the cut is counted below
+    best, kept = [], []
+    for _, _, points in inputs:
+        scores = model.predict(points)["scores"]
+        best.append(scores.max() if len(scores) else np.nan)
+        kept.append(int((scores >= 0.5).sum()))
+    best, kept = np.array(best), np.array(kept)
+    print(f"{path}: best score per view median {np.nanmedian(best):.3f}, 10th percentile "
+          f"{np.nanpercentile(best, 10):.3f}; views with no score >= 0.5: {(kept == 0).sum()} of {len(kept)}")
