@@ -124,13 +124,11 @@ def samples_to_decide(claim: Claim) -> tuple[float, str]:
         half = q.estimate - q.low if gap > 0 else q.high - q.estimate
         return max((half / abs(gap)) ** 2, 1.0)
 
-    def side(q: Quantity, f: float) -> str:
-        if growth(q) > f:
-            return "undecided"
-        return "above" if q.estimate > q.threshold else "below"
-
-    for f in sorted({growth(q) for q in claim.quantities} - {np.inf}):
-        verdict = decide([side(q, f) for q in claim.quantities], claim.rule)
+    growths = [growth(q) for q in claim.quantities]
+    for f in sorted(set(growths) - {np.inf}):
+        sides = ["undecided" if g > f else "above" if q.estimate > q.threshold else "below"
+                 for q, g in zip(claim.quantities, growths)]
+        verdict = decide(sides, claim.rule)
         if verdict != INCONCLUSIVE:
             return float(f), verdict
     return np.inf, INCONCLUSIVE

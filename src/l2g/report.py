@@ -247,9 +247,9 @@ def _claim_format(claim: C.Claim):
 
 
 def _to_decide(claim: C.Claim) -> str:
-    growth, verdict = C.samples_to_decide(claim)
     if claim.verdict != C.INCONCLUSIVE:
         return ""
+    growth, verdict = C.samples_to_decide(claim)
     return "never (an estimate on its threshold)" if not np.isfinite(growth) else f"~{growth:.1f}x: {verdict}"
 
 
