@@ -249,19 +249,31 @@ def update_table(path: Path, rows: list[dict]) -> pd.DataFrame:
     return merged
 
 
+def option_label(options: str) -> str:
+    """A curve's legend words for its options: ``l2g.init=kaiming,...`` -> ``init kaiming, ...``."""
+    return ", ".join(f"{key.rpartition('.')[2]} {value}" for key, _, value in
+                     (item.partition("=") for item in options.split(",") if item))
+
+
 def plot_curve(table: pd.DataFrame, thesis: dict[str, dict] | None = None):
     """Simulation success at top 10 % and 100 % against training views, one line per run
-    and option set; the thesis' value (trained on ~98k views) as a dashed level."""
+    and option set; the thesis' value (trained on ~98k views) as a dashed level per run."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    thesis = thesis or {}
+    runs = list(dict.fromkeys(table["run"]))
+    n_labels = table.groupby(["run", "options"]).ngroups + sum(r in thesis for r in runs)
+    legend_height = 0.2 * (n_labels + 1)          # inches, one line per label under the plots
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4 + legend_height), sharey=True)
     for ax, p in zip(axes, (10, 100)):
         for i, ((run, name, options), g) in enumerate(table.groupby(["run", "name", "options"], sort=True)):
             g = g.groupby("train_views")[f"sim_top{p}"].mean().sort_index()
-            label = name + (f" ({options})" if options else "")
+            label = name + (f" ({option_label(options)})" if options else "")
             ax.plot(g.index, g.values, marker="o", color=f"C{i}", label=label)
-            if thesis and run in thesis and not options:
-                ax.axhline(thesis[run][p], color=f"C{i}", linestyle="--", linewidth=1)
+        for j, run in enumerate(r for r in runs if r in thesis):
+            name = table.loc[table["run"] == run, "name"].iloc[0]
+            ax.axhline(thesis[run][p], color="k", linestyle=("--", ":", "-.")[j % 3], linewidth=1,
+                       label=f"the thesis: {name} ({thesis[run][p]:.1f} %)")
         ax.axvline(ORIGINAL_VIEWS, color="0.5", linestyle=":", linewidth=1)
         ax.text(ORIGINAL_VIEWS, ax.get_ylim()[0], " the original L2G's\n training", fontsize=7, color="0.4",
                 va="bottom", ha="right")
@@ -269,11 +281,13 @@ def plot_curve(table: pd.DataFrame, thesis: dict[str, dict] | None = None):
         ax.set_xlim(min(500, table["train_views"].min() / 2), max(2 * ORIGINAL_VIEWS, table["train_views"].max() * 2))
         ax.xaxis.set_major_formatter(lambda v, _: f"{v / 1000:g}k")
         ax.set_xlabel("training views seen (log scale)")
-        ax.set_title(f"simulation success, top {p} % of grasps (dashed: thesis)", fontsize=9)
+        ax.set_title(f"top {p} % of grasps", fontsize=10)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("simulation success (%)")
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=1, fontsize=8, frameon=False)
+    fig.suptitle("Simulation success against training views (one seed per point)", fontsize=11)
+    fig.tight_layout(rect=(0, legend_height / (4 + legend_height), 1, 1))
     return fig
 
 
