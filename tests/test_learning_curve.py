@@ -245,3 +245,4 @@ def test_the_figure_names_each_run_and_option_set_and_the_thesis_level_of_each_r
     assert [line.get_ydata()[0] for line in top100.lines if line.get_linestyle() == "--"] == [79.4]
     assert list(top10.lines[0].get_xdata()) == [1200, 3600] and list(top10.lines[0].get_ydata()) == [44.0, 68.7]
     assert top10.get_ylabel() == "simulation success (%)" and "log scale" in top10.get_xlabel()
+    matplotlib.pyplot.close(fig)
