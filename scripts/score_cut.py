@@ -1,7 +1,7 @@
 """Each test view's best L2G score before the 0.5 cut, for a few checkpoints on GPNet's objects
 (docs/findings.md, "The original's model on GPNet's objects, three seeds").  Each checkpoint's
-views are sampled with its own training seed, as its evaluation samples them (a checkpoint
-that records none, like a release copy, uses seed 0).
+views are sampled with its own training seed (its fingerprint's), as its evaluation samples
+them.
 
     python scripts/score_cut.py release/gpnet/l2g_deco.pt models/gpnet/l2g_deco_seed1.pt
 """

@@ -232,17 +232,22 @@ def test_pretrain_options_pretrain_one_deco_shared_by_budgets_and_refused_where_
 def test_the_figure_names_each_run_and_option_set_and_the_thesis_level_of_each_run():
     import matplotlib
     matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     table = pd.DataFrame([
         {"run": "gpnet_pointnet2", "name": "GPNet-PointNet++", "options": "", "train_views": v, "sim_top10": s,
          "sim_top100": s - 5} for v, s in ((1200, 44.0), (3600, 68.7))] + [
         {"run": "l2g_deco", "name": "L2G-DeCo", "options": o, "train_views": 3600, "sim_top10": 50.0,
          "sim_top100": 40.0} for o in ("l2g.init=torch", "l2g.classifier_fusion=before_pool,l2g.init=kaiming")])
     fig = LC.plot_curve(table, {"l2g_deco": {10: 91.0, 100: 79.4}})
-    labels = [t.get_text() for t in fig.legends[0].get_texts()]
-    assert labels == ["GPNet-PointNet++", "L2G-DeCo (classifier_fusion before_pool, init kaiming)",
-                      "L2G-DeCo (init torch)", "the thesis: L2G-DeCo (91.0 %)"]
-    top10, top100 = fig.axes[:2]
-    assert [line.get_ydata()[0] for line in top100.lines if line.get_linestyle() == "--"] == [79.4]
-    assert list(top10.lines[0].get_xdata()) == [1200, 3600] and list(top10.lines[0].get_ydata()) == [44.0, 68.7]
-    assert top10.get_ylabel() == "simulation success (%)" and "log scale" in top10.get_xlabel()
-    matplotlib.pyplot.close(fig)
+    try:
+        labels = [t.get_text() for t in fig.legends[0].get_texts()]
+        assert labels == ["GPNet-PointNet++", "L2G-DeCo (classifier_fusion before_pool, init kaiming)",
+                          "L2G-DeCo (init torch)", "the thesis: L2G-DeCo (91.0 / 79.4 %)"]
+        top10, top100 = fig.axes[:2]
+        for ax, level in ((top10, 91.0), (top100, 79.4)):      # the legend's one line per panel
+            assert [line.get_ydata()[0] for line in ax.lines if line.get_label().startswith("the thesis")] == [level]
+        assert list(top10.lines[0].get_xdata()) == [1200, 3600] and list(top10.lines[0].get_ydata()) == [44.0, 68.7]
+        assert top10.get_ylabel() == "simulation success (%)" and "log scale" in top10.get_xlabel()
+    finally:
+        plt.close(fig)

@@ -1,11 +1,13 @@
 """The README is a reader's page: the answer first, numbers that match the committed
 reports, links to the works it reproduces, nothing outside the repository."""
+import json
 import re
 import subprocess
 from pathlib import Path
 
 import pandas as pd
 import pytest
+import yaml
 
 from l2g import readme
 
@@ -108,10 +110,6 @@ def test_the_index_sets_the_benchmarks_side_by_side_cell_by_cell(tmp_path):
 def test_the_ablations_baseline_row_matches_the_committed_procedural_metrics():
     """The README's `dvc exp show` excerpt: its baseline row ("main") must be the committed
     procedural run's headline metrics and params, column by column."""
-    import json
-
-    import yaml
-
     text = README.read_text()
     block = text[text.index("<!-- ablation:"):]
     block = block[block.index("```\n") + 4:]

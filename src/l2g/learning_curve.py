@@ -250,7 +250,8 @@ def update_table(path: Path, rows: list[dict]) -> pd.DataFrame:
 
 
 def option_label(options: str) -> str:
-    """A curve's legend words for its options: ``l2g.init=kaiming,...`` -> ``init kaiming, ...``."""
+    """A curve's legend words for its options: ``l2g.init=kaiming,...`` -> ``init kaiming, ...``
+    (values are single words: check_options allows no commas in them)."""
     return ", ".join(f"{key.rpartition('.')[2]} {value}" for key, _, value in
                      (item.partition("=") for item in options.split(",") if item))
 
@@ -272,8 +273,8 @@ def plot_curve(table: pd.DataFrame, thesis: dict[str, dict] | None = None):
             ax.plot(g.index, g.values, marker="o", color=f"C{i}", label=label)
         for j, run in enumerate(r for r in runs if r in thesis):
             name = table.loc[table["run"] == run, "name"].iloc[0]
-            ax.axhline(thesis[run][p], color="k", linestyle=("--", ":", "-.")[j % 3], linewidth=1,
-                       label=f"the thesis: {name} ({thesis[run][p]:.1f} %)")
+            ax.axhline(thesis[run][p], color="k", linestyle=("--", "-.", (0, (5, 1)))[j % 3], linewidth=1,
+                       label=f"the thesis: {name} ({thesis[run][10]:.1f} / {thesis[run][100]:.1f} %)")
         ax.axvline(ORIGINAL_VIEWS, color="0.5", linestyle=":", linewidth=1)
         ax.text(ORIGINAL_VIEWS, ax.get_ylim()[0], " the original L2G's\n training", fontsize=7, color="0.4",
                 va="bottom", ha="right")
