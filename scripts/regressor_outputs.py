@@ -2,7 +2,8 @@
 (docs/findings.md, "Is it our regression?"): the largest pre-tanh value of the c2 and
 pitch-cosine heads (saturation), the spread of the predicted pitch cosine against the
 ground-truth positives', the centre loss and the encoder's feature size; for a fresh model
-(seed 0, as run_configuration builds it) and for trained checkpoints.
+(seed 0, as run_configuration builds it) and for trained checkpoints.  First, the simulated
+success of all annotated grasps of the training and test objects by pitch-cosine band.
 
     python scripts/regressor_outputs.py models/gpnet/l2g_deco_seed0.pt models/gpnet/l2g_deco_seed2.pt
 """
@@ -23,6 +24,13 @@ data = GPNetData("data/gpnet/benchmark")
 train_shapes, _ = split_validation(data.train_shapes, t.val_objects, 0)
 ds = ViewDataset(data, train_shapes[:12], n_points=t.n_points, cls_grasps=t.cls_grasps,
                  cls_positive_ratio=t.cls_positive_ratio, progress=False)
+annotated = [data.grasps(shape) for shape in data.train_shapes + data.test_shapes]
+all_cos = np.concatenate([g["cos"] for g in annotated])
+all_success = np.concatenate([g["success"] for g in annotated])
+for low, high in ((-1.0, -0.75), (-0.75, -0.25), (-0.25, 0.25), (0.25, 0.75), (0.75, 1.0)):
+    band = (all_cos >= low) & ((all_cos < high) if high < 1 else (all_cos <= high))
+    print(f"annotated grasps with pitch cosine in [{low:+.2f}, {high:+.2f}]: {band.sum()}, "
+          f"simulated success {100 * all_success[band].mean():.1f} %")
 views = [ds.example(i, np.random.default_rng([0, i])) for i in range(min(len(ds), 24))]
 truth = np.concatenate([v["pos_cos"].numpy().ravel() for v in views])
 print(f"ground-truth pitch cosine of the positives: 10th / 50th / 90th percentile "
