@@ -15,12 +15,14 @@ import torch
 from l2g.config import load_params
 from l2g.data.dataset import ViewDataset
 from l2g.data.layout import GPNetData
+from l2g.study import Study
 from l2g.train import build_model, load_model, split_validation
 
 torch.set_num_threads(1)
 params = load_params("params.yaml", scale="default", seed=0, overrides={"benchmark": "gpnet"})
 t = params.train
-data = GPNetData("data/gpnet/benchmark")
+study = Study("gpnet")
+data = GPNetData(study.data_root)
 train_shapes, _ = split_validation(data.train_shapes, t.val_objects, 0)
 ds = ViewDataset(data, train_shapes[:12], n_points=t.n_points, cls_grasps=t.cls_grasps,
                  cls_positive_ratio=t.cls_positive_ratio, progress=False)
@@ -37,7 +39,7 @@ print(f"ground-truth pitch cosine of the positives: 10th / 50th / 90th percentil
       f"{' / '.join(f'{q:.2f}' for q in np.percentile(truth, [10, 50, 90]))}, sd {truth.std():.2f}")
 torch.manual_seed(0)
 models = {f"fresh ({params.l2g.init} init, seed 0)": build_model(t.configurations["l2g_deco"], params,
-                                                                 "models/gpnet/deco_pretrained.pt")}
+                                                                 study.encoder)}
 for path in sys.argv[1:]:
     models[path] = load_model(path)[0]
 for name, model in models.items():

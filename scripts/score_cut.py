@@ -13,11 +13,12 @@ import torch
 from l2g.config import load_params
 from l2g.data.layout import GPNetData
 from l2g.evaluate import view_inputs
+from l2g.study import Study
 from l2g.train import load_model
 
 torch.set_num_threads(1)
 evaluation = load_params("params.yaml", overrides={"benchmark": "gpnet"}).evaluate
-data = GPNetData("data/gpnet/benchmark")
+data = GPNetData(Study("gpnet").data_root)
 inputs = {}
 for path in sys.argv[1:]:
     model, extra = load_model(path)

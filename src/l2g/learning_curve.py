@@ -262,17 +262,16 @@ def plot_curve(table: pd.DataFrame, thesis: dict[str, dict] | None = None):
     import matplotlib.pyplot as plt
 
     thesis = thesis or {}
-    runs = list(dict.fromkeys(table["run"]))
-    n_labels = table.groupby(["run", "options"]).ngroups + sum(r in thesis for r in runs)
-    legend_height = 0.2 * (n_labels + 1)          # inches, one line per label under the plots
+    curves = list(table.groupby(["run", "name", "options"], sort=True))
+    levels = [(run, name) for run, name in dict.fromkeys(zip(table["run"], table["name"])) if run in thesis]
+    legend_height = 0.2 * (len(curves) + len(levels) + 1)     # inches, one line per label under the plots
     fig, axes = plt.subplots(1, 2, figsize=(10, 4 + legend_height), sharey=True)
     for ax, p in zip(axes, (10, 100)):
-        for i, ((run, name, options), g) in enumerate(table.groupby(["run", "name", "options"], sort=True)):
+        for i, ((run, name, options), g) in enumerate(curves):
             g = g.groupby("train_views")[f"sim_top{p}"].mean().sort_index()
             label = name + (f" ({option_label(options)})" if options else "")
             ax.plot(g.index, g.values, marker="o", color=f"C{i}", label=label)
-        for j, run in enumerate(r for r in runs if r in thesis):
-            name = table.loc[table["run"] == run, "name"].iloc[0]
+        for j, (run, name) in enumerate(levels):
             ax.axhline(thesis[run][p], color="k", linestyle=("--", "-.", (0, (5, 1)))[j % 3], linewidth=1,
                        label=f"the thesis: {name} ({thesis[run][10]:.1f} / {thesis[run][100]:.1f} %)")
         ax.axvline(ORIGINAL_VIEWS, color="0.5", linestyle=":", linewidth=1)
