@@ -1,6 +1,7 @@
 # Parameters of the study.  The groups below are the `default` scale (what `dvc repro`
 # runs: the whole study on a 2-core CPU, 78-95 min; stage times in the README);
-# `scales:` lists what the `smoke` (tests, seconds) and `paper` (the thesis' scale, for
+# `scales:` lists what the `smoke` (tests, seconds), `long` (10x the training, the
+# learning curve's 10x point: hours per run on a CPU) and `paper` (the thesis' scale, for
 # a GPU) scales change.
 # Switch scale in one line:   dvc exp run -S scale=smoke     (or edit `scale:` below)
 # Every key is checked by src/l2g/config.py: a typo fails at once, naming the key.
@@ -151,6 +152,14 @@ scales:
     l2g: {n_samples: 32, neighbourhood: 16, epochs_factor: 2}
     gpnet: {max_proposals_train: 256}
     evaluate: {views: 2, n_points: 256, figure_objects: 2}
+  # 10x the default's training views and the same schedule shape (the lr halved each
+  # quarter), the default's data: `python -m l2g.learning_curve --budgets 10` trains the
+  # same runs (tests/test_config.py checks it).  On GPNet's objects its L2G-DeCo reached
+  # 86.3 / 75.6 % simulation success at top 10 / 100 % (the thesis: 91.0 / 79.4; one seed;
+  # docs/findings.md, learning curve).  Measured per run, AMD EPYC, 2 cores: L2G-DeCo
+  # 138 min of training (360 epochs, 36,000 views).
+  long:
+    train: {epochs: 120, lr_halve_every: 30}
   paper:
     prepare: {pairs_per_object: 7500, train_views: 100, test_views: 5, n_pretrain_shapes: 1000}
     pretrain: {n_points: 2048, epochs: 100, batch_size: 32, deco_dynamic_graph: true, deco_local_conv: gpdnet}

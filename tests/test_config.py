@@ -4,7 +4,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from l2g.config import ConfigError, load_params
+from l2g.config import SCALES, ConfigError, load_params
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -17,7 +17,7 @@ def write(tmp_path, mutate):
     return path
 
 
-@pytest.mark.parametrize("scale", ["smoke", "default", "paper"])
+@pytest.mark.parametrize("scale", SCALES)
 def test_every_scale_loads(scale):
     params = load_params(ROOT / "params.yaml", scale=scale)
     assert params.scale == scale

@@ -29,6 +29,16 @@ def test_a_budget_multiplies_the_epochs_and_the_halving_interval_and_options_rea
         LC.budget_params(PARAMS, "gpnet", 1, {"l2g.init": "xavier"}, seed=0)
 
 
+def test_the_long_scale_trains_exactly_the_curves_10x_point():
+    """params.yaml's `long` scale is the learning curve's budget 10 as a pipeline scale:
+    every parameter but the scale's name is the same, so it retrains the measured point."""
+    import dataclasses
+    long = load_params(PARAMS, scale="long", overrides={"benchmark": "gpnet"})
+    point = LC.budget_params(PARAMS, "gpnet", 10, {}, seed=0)
+    assert long.scale == "long" and long.train.epochs == 10 * load_params(PARAMS).train.epochs
+    assert dataclasses.replace(long, scale="default") == point
+
+
 @pytest.mark.parametrize("key, value, why", [
     ("scale", "smoke", "only"), ("prepare.n_train", 10, "only"), ("evaluate.views", 3, "only"),
     ("train.epochs", 24, "schedule"), ("train.l2g_runs", "x", "schedule"),

@@ -3,7 +3,7 @@
 `params.yaml` holds the default-scale values in one group per stage (`prepare`,
 `pretrain`, `train`, `l2g`, `gpnet`, `evaluate`), `simulation` (where every simulation
 runs: the backend, which changes no output) and, under `scales:`, the keys that
-the `smoke` and `paper` scales change.  The top-level `scale:` key picks one.
+the `smoke`, `long` and `paper` scales change.  The top-level `scale:` key picks one.
 The top-level `benchmark:` key picks the objects, one entry of `benchmarks:` (each a
 set of `prepare` keys: where the objects come from, how many); its data, models and
 reports live under its own name (:mod:`l2g.study`).  `seed` seeds the data and the
@@ -24,7 +24,7 @@ from typing import Any
 
 import yaml
 
-SCALES = ("smoke", "default", "paper")
+SCALES = ("smoke", "default", "long", "paper")
 
 
 class ConfigError(ValueError):
