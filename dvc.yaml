@@ -93,6 +93,7 @@ stages:
       - l2g
       - scales.smoke.train
       - scales.smoke.l2g
+      - scales.long.train
       - scales.paper.train
       - scales.paper.l2g
     outs:
@@ -139,6 +140,7 @@ stages:
       - gpnet
       - scales.smoke.train
       - scales.smoke.gpnet
+      - scales.long.train
       - scales.paper.train
       - scales.paper.gpnet
     outs:

@@ -143,3 +143,22 @@ def test_simulation_backend_is_validated(tmp_path):
     path = write(tmp_path, lambda r: r.pop("simulation"))
     with pytest.raises(ConfigError, match=r"missing key 'simulation'"):
         load_params(path)
+
+
+def test_a_stage_that_tracks_one_scales_overrides_of_a_group_tracks_every_scales():
+    """dvc.yaml: a stage listing `scales.<s>.<group>` must list it for every scale that
+    overrides that group, or editing that scale's overrides would rerun nothing."""
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    overriding = {}
+    for scale, groups in raw["scales"].items():
+        for group in groups:
+            overriding.setdefault(group, set()).add(scale)
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    checked = 0
+    for name, stage in stages.items():
+        listed = {str(k) for k in stage.get("do", stage).get("params", [])}
+        for group in {k.split(".")[2] for k in listed if k.startswith("scales.")}:
+            missing = {f"scales.{s}.{group}" for s in overriding.get(group, ())} - listed
+            assert not missing, f"dvc.yaml stage {name!r} lacks {sorted(missing)}"
+            checked += 1
+    assert checked >= 5
