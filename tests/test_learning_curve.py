@@ -1,5 +1,6 @@
 """The learning curve's points: a budget multiplies the schedule, options reach the
 params, each variant keeps its own files, and the table keeps earlier points."""
+import dataclasses
 from pathlib import Path
 
 import pandas as pd
@@ -32,7 +33,6 @@ def test_a_budget_multiplies_the_epochs_and_the_halving_interval_and_options_rea
 def test_the_long_scale_trains_exactly_the_curves_10x_point():
     """params.yaml's `long` scale is the learning curve's budget 10 as a pipeline scale:
     every parameter but the scale's name is the same, so it retrains the measured point."""
-    import dataclasses
     long = load_params(PARAMS, scale="long", overrides={"benchmark": "gpnet"})
     point = LC.budget_params(PARAMS, "gpnet", 10, {}, seed=0)
     assert long.scale == "long" and long.train.epochs == 10 * load_params(PARAMS).train.epochs
