@@ -8,7 +8,7 @@ import torch
 from l2g import geometry as g
 from l2g.data.views import visible_grasps
 from l2g.models.gpnet import (GPNet, grasp_nms, load_checkpoint, make_anchors,
-                              make_proposals, save_checkpoint)
+                              make_proposals, proposal_labels, save_checkpoint)
 
 SMALL = dict(encoder="pointnet", local_k=16, max_proposals_train=256, cls_grasps=64,
              chunk_size=512, head_width=0.25)
@@ -150,6 +150,20 @@ def test_proposal_label_counts_candidates_or_only_successful_grasps(label):
         assert near.any()
         only_failed += not (near & ok).any()
     assert (only_failed > 0) == (label == "candidate")
+
+
+def test_proposal_labels_on_a_hand_computed_view():
+    """Point 3 has a failed grasp centred near anchor 0 and a successful one near anchor 1;
+    point 5 a successful grasp near no anchor. Keys are point * 2 + anchor."""
+    anchors = np.array([[0.0, 0, 0], [1.0, 0, 0]])
+    point = np.array([3, 3, 5])
+    centres = np.array([[0.05, 0, 0], [1.0, 0, 0.05], [5.0, 5, 5]])
+    ok = np.array([False, True, True])
+    cand = proposal_labels(point, centres, ok, anchors, 0.1)
+    assert cand["positive"].tolist() == [6, 7] and cand["positive_ok"].tolist() == [False, True]
+    assert cand["negative"].tolist() == [10, 11]          # point 5 with either anchor
+    succ = proposal_labels(point, centres, ok, anchors, 0.1, label="success")
+    assert succ["positive"].tolist() == [7] and succ["negative"].tolist() == [6, 10, 11]
 
 
 def test_proposal_sample_is_one_quarter_successful_one_quarter_failed_half_negative():
@@ -394,3 +408,29 @@ def test_checkpoint_round_trip(tmp_path):
         GPNet(**SMALL, gate=-1.0)
     with pytest.raises(TypeError):
         GPNet(**SMALL, no_such_option=1)
+
+
+def test_denser_annotation_only_turns_negatives_into_positives():
+    """scripts/proposal_labels.py: the same annotation twice finds no hidden positive; the
+    first half of the grasps against all of them finds some, and keeps every positive."""
+    import importlib.util
+    from pathlib import Path
+    from types import SimpleNamespace
+    path = Path(__file__).parents[1] / "scripts" / "proposal_labels.py"
+    spec = importlib.util.spec_from_file_location("proposal_labels_script", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    pts, batch = cylinder_view(n_grasps=800)
+    full = {"centers": batch["gt_centers"].numpy().astype(np.float64),
+            "quats": batch["gt_quats"].numpy().astype(np.float64),
+            "widths": batch["gt_widths"].numpy().astype(np.float64),
+            "success": batch["gt_labels"].numpy() > 0.5}
+    half = {k: v[:400] for k, v in full.items()}
+    cfg = SimpleNamespace(grid_size=10, grid_pitch=0.022, positive_radius=0.038)
+    same = script.compare_view(pts, half, half, cfg)
+    assert same["negatives"] > 0 and same["negatives_dense_positive"] == 0
+    assert same["dense_positives_labelled_positive"] == same["dense_positives_on_contacts"] == same["positives"]
+    denser = script.compare_view(pts, half, full, cfg)
+    assert 0 < denser["negatives_dense_successful"] <= denser["negatives_dense_positive"] < denser["negatives"]
+    assert denser["dense_positives_labelled_positive"] == denser["positives"]
+    assert denser["dense_positives_on_contacts"] > denser["positives"]

@@ -494,23 +494,10 @@ class GPNet(nn.Module):
         v_centre, v_cos, v_ok = g_c[idx], g_cos[idx], g_l[idx]
 
         out: dict[str, np.ndarray] = {"anchors": anchors}
-        # positive (grasp, anchor) pairs -> proposals
-        pg, pa, pd = _pairs_within(v_centre, anchors, cfg["positive_radius"])
-        keys = v_pt[pg].astype(np.int64) * max(n_anchor, 1) + pa
-        ukeys, inv = np.unique(keys, return_inverse=True)
-        key_ok = np.zeros(len(ukeys), bool)
-        np.logical_or.at(key_ok, inv, v_ok[pg])
-        if cfg["proposal_label"] == "success":     # failed-only keys become negatives
-            pos_keys, pos_ok = ukeys[key_ok], np.ones(int(key_ok.sum()), bool)
-        else:
-            pos_keys, pos_ok = ukeys, key_ok
-
-        # negatives: every pair of a training contact and an anchor (in the box or one of
-        # the outside cells) that is not positive, as GPNet
-        contacts = np.unique(v_pt)
-        nkeys = (contacts[:, None].astype(np.int64) * max(n_anchor, 1)
-                 + np.arange(n_anchor)[None, :]).reshape(-1)
-        nkeys = nkeys[~np.isin(nkeys, pos_keys)]
+        labels = proposal_labels(v_pt, v_centre, v_ok, anchors, cfg["positive_radius"],
+                                 cfg["proposal_label"])
+        pg, pd, ukeys, inv = labels["pair_grasp"], labels["pair_dist"], labels["keys"], labels["pair_key"]
+        pos_keys, pos_ok, nkeys = labels["positive"], labels["positive_ok"], labels["negative"]
 
         m = int(cfg["max_proposals_train"])
         succ, fail = np.flatnonzero(pos_ok), np.flatnonzero(~pos_ok)
@@ -747,6 +734,38 @@ def _np(x) -> np.ndarray:
     if torch.is_tensor(x):
         x = x.detach().cpu().numpy()
     return np.asarray(x, dtype=np.float64)
+
+
+def proposal_labels(v_pt: np.ndarray, v_centre: np.ndarray, v_ok: np.ndarray,
+                    anchors: np.ndarray, radius: float, label: str = "candidate") -> dict:
+    """GPNet's proposal labels of one view (see the module's "Training targets").
+
+    ``v_pt`` (K,) the cloud point that is each visible grasp's contact, ``v_centre``
+    (K, 3) its centre, ``v_ok`` (K,) its success.  A proposal is a key ``point *
+    len(anchors) + anchor``.  Returns ``positive`` (the keys of a contact and an anchor
+    within ``radius`` of the centre of a grasp on that contact; with ``label="success"``
+    only of a successful one) and ``positive_ok`` (whether each has a successful grasp),
+    ``negative`` (every other pair of a training contact and an anchor), and for the
+    regression targets the (grasp, anchor) pairs within ``radius``: ``pair_grasp``,
+    ``pair_dist``, ``pair_key`` (index into ``keys``, the unique keys of those pairs).
+    """
+    n_anchor = max(len(anchors), 1)
+    pg, pa, pd = _pairs_within(v_centre, anchors, radius)
+    keys, inv = np.unique(v_pt[pg].astype(np.int64) * n_anchor + pa, return_inverse=True)
+    key_ok = np.zeros(len(keys), bool)
+    np.logical_or.at(key_ok, inv, v_ok[pg])
+    if label == "success":     # failed-only keys become negatives
+        positive, positive_ok = keys[key_ok], np.ones(int(key_ok.sum()), bool)
+    else:
+        positive, positive_ok = keys, key_ok
+    # negatives: every pair of a training contact and an anchor (in the box or one of
+    # the outside cells) that is not positive, as GPNet
+    contacts = np.unique(v_pt)
+    negative = (contacts[:, None].astype(np.int64) * n_anchor
+                + np.arange(len(anchors))[None, :]).reshape(-1)
+    negative = negative[~np.isin(negative, positive)]
+    return {"positive": positive, "positive_ok": positive_ok, "negative": negative,
+            "keys": keys, "pair_grasp": pg, "pair_dist": pd, "pair_key": inv}
 
 
 def _pairs_within(a: np.ndarray, b: np.ndarray, r: float, chunk: int = 4096
