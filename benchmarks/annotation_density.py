@@ -171,7 +171,9 @@ def main() -> None:
     for label, data in (("default", test_data), ("dense", GPNetData(out / "data"))):
         for category in moved_categories:
             annotations = [data.grasps(n) for n in data.train_shapes if n.rsplit("_", 1)[0] == category]
-            widths = np.concatenate([g["widths"][g["success"]] for g in annotations])
+            widths = np.concatenate([g["widths"][g["success"]] for g in annotations] or [np.zeros(0)])
+            if not len(widths):     # no category in the name (GPNet's objects) or no success
+                continue
             shares = np.histogram(widths, bins=np.arange(0, 0.0951, 0.01))[0] / len(widths)
             print(f"training {category}s, {label} annotation: widths of the successes in 10 mm bins from 0: "
                   + " ".join(f"{x:.1%}" for x in shares))
