@@ -1,4 +1,4 @@
-"""Annotation density: L2G-DeCo retrained on training objects with denser grasp annotations.
+"""Annotation density: a run (L2G-DeCo by default) retrained on training objects with denser grasp annotations.
 
     python benchmarks/annotation_density.py [--extra-pairs 1600] [--run l2g_deco] [--seed N]
                                             [--baseline PATH] [--data data/procedural/benchmark]
