@@ -49,8 +49,7 @@ def compare_view(pts: np.ndarray, default: dict, dense: dict, gpnet) -> dict:
     sparse = view_labels(pts, default, anchors, gpnet.positive_radius)
     full = view_labels(pts, dense, anchors, gpnet.positive_radius)
     n_anchor = max(len(anchors), 1)
-    contacts = np.unique(np.concatenate([sparse["positive"], sparse["negative"]]) // n_anchor)
-    full_on_contacts = full["positive"][np.isin(full["positive"] // n_anchor, contacts)]
+    full_on_contacts = full["positive"][np.isin(full["positive"] // n_anchor, sparse["contacts"])]
     full_ok = full["positive"][full["positive_ok"]]
     return {"negatives": len(sparse["negative"]),
             "negatives_dense_positive": int(np.isin(sparse["negative"], full["positive"]).sum()),

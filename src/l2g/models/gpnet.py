@@ -745,7 +745,8 @@ def proposal_labels(v_pt: np.ndarray, v_centre: np.ndarray, v_ok: np.ndarray,
     len(anchors) + anchor``.  Returns ``positive`` (the keys of a contact and an anchor
     within ``radius`` of the centre of a grasp on that contact; with ``label="success"``
     only of a successful one) and ``positive_ok`` (whether each has a successful grasp),
-    ``negative`` (every other pair of a training contact and an anchor), and for the
+    ``negative`` (every other pair of a training contact and an anchor), ``contacts``
+    (the training contacts: points with a visible grasp), and for the
     regression targets the (grasp, anchor) pairs within ``radius``: ``pair_grasp``,
     ``pair_dist``, ``pair_key`` (index into ``keys``, the unique keys of those pairs).
     """
@@ -765,7 +766,7 @@ def proposal_labels(v_pt: np.ndarray, v_centre: np.ndarray, v_ok: np.ndarray,
                 + np.arange(len(anchors))[None, :]).reshape(-1)
     negative = negative[~np.isin(negative, positive)]
     return {"positive": positive, "positive_ok": positive_ok, "negative": negative,
-            "keys": keys, "pair_grasp": pg, "pair_dist": pd, "pair_key": inv}
+            "contacts": contacts, "keys": keys, "pair_grasp": pg, "pair_dist": pd, "pair_key": inv}
 
 
 def _pairs_within(a: np.ndarray, b: np.ndarray, r: float, chunk: int = 4096
