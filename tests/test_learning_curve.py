@@ -259,5 +259,25 @@ def test_the_figure_names_each_run_and_option_set_and_the_thesis_level_of_each_r
             assert [line.get_ydata()[0] for line in ax.lines if line.get_label().startswith("the thesis")] == [level]
         assert list(top10.lines[0].get_xdata()) == [1200, 3600] and list(top10.lines[0].get_ydata()) == [44.0, 68.7]
         assert top10.get_ylabel() == "simulation success (%)" and "log scale" in top10.get_xlabel()
+        assert len(top10.collections) == 0 and "one seed per point" in fig._suptitle.get_text()
+    finally:
+        plt.close(fig)
+
+
+def test_the_figure_draws_the_mean_over_seeds_and_each_seed():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    table = pd.DataFrame([
+        {"run": "l2g_deco", "name": "L2G-DeCo", "options": "", "train_views": v, "seed": seed, "sim_top10": s,
+         "sim_top100": s - 10} for v, seed, s in ((3600, 0, 50.0), (36000, 0, 86.0), (36000, 1, 70.0))])
+    fig = LC.plot_curve(table)
+    try:
+        top10 = fig.axes[0]
+        assert list(top10.lines[0].get_ydata()) == [50.0, 78.0]          # the mean at 36k views
+        assert sorted(map(tuple, top10.collections[0].get_offsets().tolist())) == [
+            (3600, 50.0), (36000, 70.0), (36000, 86.0)]
+        assert "mean of 1-2 seeds" in fig._suptitle.get_text()
     finally:
         plt.close(fig)

@@ -258,7 +258,8 @@ def option_label(options: str) -> str:
 
 def plot_curve(table: pd.DataFrame, thesis: dict[str, dict] | None = None):
     """Simulation success at top 10 % and 100 % against training views, one line per run
-    and option set; the thesis' value (trained on ~98k views) as a dashed level per run."""
+    and option set (the mean over its seeds; each seed a dot where a point has several);
+    the thesis' value (trained on ~98k views) as a dashed level per run."""
     import matplotlib.pyplot as plt
 
     thesis = thesis or {}
@@ -268,9 +269,11 @@ def plot_curve(table: pd.DataFrame, thesis: dict[str, dict] | None = None):
     fig, axes = plt.subplots(1, 2, figsize=(10, 4 + legend_height), sharey=True)
     for ax, p in zip(axes, (10, 100)):
         for i, ((run, name, options), g) in enumerate(curves):
-            g = g.groupby("train_views")[f"sim_top{p}"].mean().sort_index()
+            mean = g.groupby("train_views")[f"sim_top{p}"].mean().sort_index()
             label = name + (f" ({option_label(options)})" if options else "")
-            ax.plot(g.index, g.values, marker="o", color=f"C{i}", label=label)
+            ax.plot(mean.index, mean.values, marker="o", color=f"C{i}", label=label)
+            if g["train_views"].duplicated().any():       # several seeds somewhere: show each one
+                ax.scatter(g["train_views"], g[f"sim_top{p}"], s=12, color=f"C{i}", alpha=0.5, zorder=3)
         for j, (run, name) in enumerate(levels):
             ax.axhline(thesis[run][p], color="k", linestyle=("--", "-.", (0, (5, 1)))[j % 3], linewidth=1,
                        label=f"the thesis: {name} ({thesis[run][10]:.1f} / {thesis[run][100]:.1f} %)")
@@ -286,7 +289,10 @@ def plot_curve(table: pd.DataFrame, thesis: dict[str, dict] | None = None):
     axes[0].set_ylabel("simulation success (%)")
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=1, fontsize=8, frameon=False)
-    fig.suptitle("Simulation success against training views (one seed per point)", fontsize=11)
+    seeds = table.groupby(["run", "options", "train_views"]).size()
+    fig.suptitle("Simulation success against training views (" + (
+        "one seed per point" if seeds.max() == 1 else
+        f"lines: the mean of {seeds.min()}-{seeds.max()} seeds per point; dots: each seed") + ")", fontsize=11)
     fig.tight_layout(rect=(0, legend_height / (4 + legend_height), 1, 1))
     return fig
 
