@@ -284,3 +284,39 @@ def test_the_first_seeds_verdict_survives_the_claims_csv(tmp_path):
     back = {c.key: c for c in C.claims_from_table(pd.read_csv(tmp_path / "claims.csv"))}
     assert back["k"].first_seed is None and back["s"].first_seed == (0, C.INCONCLUSIVE)
     assert back["s"].verdict == C.HOLDS
+
+
+def _load_compare_runs():
+    import importlib.util
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location(
+        "compare_runs_script", Path(__file__).parents[1] / "scripts" / "compare_runs.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    return script
+
+
+def test_compare_runs_script_reads_seeds_from_names_and_uses_the_claims_bootstrap(tmp_path, capsys):
+    """scripts/compare_runs.py: A better than B by 20 points on every object is "above" at every
+    k; B's two seeds are averaged; a file whose name carries no seed is refused."""
+    script = _load_compare_runs()
+    rng = np.random.default_rng(0)
+    base = rng.uniform(0.2, 0.7, size=12)
+
+    def write(name, values):
+        rows = [{"shape": f"s{i}", "view": v, "metric": m, **{c: values[i] for c in PERCENT_COLUMNS}}
+                for i in range(12) for v in range(2) for m in METRICS]
+        pd.DataFrame(rows).to_csv(tmp_path / name, index=False)
+        return str(tmp_path / name)
+
+    a = [write("a_seed0_test.csv", base + 0.2)]
+    b = [write("b_seed0_test.csv", base + 0.05), write("b_seed3_test.csv", base - 0.05)]
+    table = script.compare(script.read_run(a), script.read_run(b))
+    assert list(table["k"]) == list(PERCENT_COLUMNS)
+    assert np.allclose(table["A - B"], 20.0) and np.allclose(table["A"], 100 * (base.mean() + 0.2))
+    assert (table["low"] > 0).all() and set(table["side"]) == {"above"}
+    assert script.main(["--a", *b, "--b", *a]) == 0 and "below" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="no _seed<k>_"):
+        script.read_run([write("a_test.csv", base)])
+    with pytest.raises(SystemExit, match="same seed"):
+        script.read_run([a[0], a[0]])
