@@ -6,7 +6,8 @@ resampled apart).  Each run is one or more per-view test CSVs, one per training 
         --a reports/gpnet/variants/x10_<options>/eval/l2g_deco_seed{0,1}_test.csv \
         --b reports/gpnet/variants/x10/eval/gpnet_pointnet2_seed0_test.csv
 
-A difference is "above" (A better) or "below" when its whole interval is on one side of 0.
+A difference is "above" (A better) or "below" when its whole interval is on one side of 0
+(the claims' rule).
 """
 import argparse
 import re
@@ -14,7 +15,7 @@ import sys
 
 import pandas as pd
 
-from l2g.claims import paired_difference, per_object
+from l2g.claims import Quantity, paired_difference, per_object
 from l2g.metrics import PERCENT_COLUMNS
 
 
@@ -37,10 +38,9 @@ def compare(a: pd.DataFrame, b: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     rows = []
     for column in PERCENT_COLUMNS:
         sa, sb = (per_object(run, "simulation_success", column) for run in (a, b))
-        diff, low, high = (100 * v for v in paired_difference(sa, sb, seed))
+        q = Quantity(column, *(100 * v for v in paired_difference(sa, sb, seed)))
         rows.append({"k": column, "A": 100 * sa.mean(axis=1).mean(), "B": 100 * sb.mean(axis=1).mean(),
-                     "A - B": diff, "low": low, "high": high,
-                     "side": "above" if low > 0 else "below" if high < 0 else "undecided"})
+                     "A - B": q.estimate, "low": q.low, "high": q.high, "side": q.side})
     return pd.DataFrame(rows)
 
 

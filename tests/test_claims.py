@@ -286,20 +286,10 @@ def test_the_first_seeds_verdict_survives_the_claims_csv(tmp_path):
     assert back["s"].verdict == C.HOLDS
 
 
-def _load_compare_runs():
-    import importlib.util
-    from pathlib import Path
-    spec = importlib.util.spec_from_file_location(
-        "compare_runs_script", Path(__file__).parents[1] / "scripts" / "compare_runs.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    return script
-
-
-def test_compare_runs_script_reads_seeds_from_names_and_uses_the_claims_bootstrap(tmp_path, capsys):
+def test_compare_runs_script_reads_seeds_from_names_and_uses_the_claims_bootstrap(tmp_path, capsys, load_script):
     """scripts/compare_runs.py: A better than B by 20 points on every object is "above" at every
     k; B's two seeds are averaged; a file whose name carries no seed is refused."""
-    script = _load_compare_runs()
+    script = load_script("scripts/compare_runs.py")
     rng = np.random.default_rng(0)
     base = rng.uniform(0.2, 0.7, size=12)
 

@@ -410,16 +410,11 @@ def test_checkpoint_round_trip(tmp_path):
         GPNet(**SMALL, no_such_option=1)
 
 
-def test_denser_annotation_only_turns_negatives_into_positives():
+def test_denser_annotation_only_turns_negatives_into_positives(load_script):
     """scripts/proposal_labels.py: the same annotation twice finds no hidden positive; the
     first half of the grasps against all of them finds some, and keeps every positive."""
-    import importlib.util
-    from pathlib import Path
     from types import SimpleNamespace
-    path = Path(__file__).parents[1] / "scripts" / "proposal_labels.py"
-    spec = importlib.util.spec_from_file_location("proposal_labels_script", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = load_script("scripts/proposal_labels.py")
     pts, batch = cylinder_view(n_grasps=800)
     full = {"centers": batch["gt_centers"].numpy().astype(np.float64),
             "quats": batch["gt_quats"].numpy().astype(np.float64),

@@ -1,6 +1,5 @@
 """`python -m l2g predict` / `demo`: a cloud in, grasps out, usable by `simulate`; clear errors,
 warnings for clouds outside the benchmark's frame; the shipped example clouds."""
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -141,15 +140,13 @@ def test_clouds_outside_the_benchmark_frame_get_a_warning_and_still_give_grasps(
     assert seen == []
 
 
-def test_the_example_clouds_are_benchmark_views_in_its_frame():
+def test_the_example_clouds_are_benchmark_views_in_its_frame(load_script):
     """examples/*.npy: small (N, 3) float32 views in metres, z up, the table at z = 0, centred;
     examples/make_examples.py rewrites them exactly."""
     from l2g.inference import cloud_warnings
     files = sorted((REPO / "examples").glob("*.npy"))
     assert [f.name for f in files] == ["box.npy", "mug.npy"] and inference.DEMO_CLOUD in files
-    spec = importlib.util.spec_from_file_location("make_examples", REPO / "examples" / "make_examples.py")
-    make = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(make)
+    make = load_script("examples/make_examples.py")
     for f in files:
         assert f.stat().st_size < 200_000
         points = np.load(f, allow_pickle=False)
