@@ -156,9 +156,9 @@ scales:
   # quarter), the default's data: `python -m l2g.learning_curve --budgets 10` trains the
   # same runs (tests/test_learning_curve.py checks it).  On GPNet's objects its L2G-DeCo reached
   # 85.9 / 75.1 % simulation success at top 10 / 100 % (two seeds; the thesis: 91.0 / 79.4), its
-  # GPNet-PointNet++ 67.3 / 58.0 (90.0 / 58.8; one seed; docs/findings.md, learning
+  # GPNet-PointNet++ 70.0 / 53.5 (90.0 / 58.8; two seeds; docs/findings.md, learning
   # curve).  Measured per run, AMD EPYC, 2 cores: L2G-DeCo 132-138 min of training (360
-  # epochs, 36,000 views); GPNet-PointNet++ ~148 min (120 epochs, 12,000 views; ~2.8 h
+  # epochs, 36,000 views); GPNet-PointNet++ 115-148 min (120 epochs, 12,000 views; ~2.8 h
   # with its validations); the whole study on GPNet's objects: about 11-12 h (an
   # estimate from those runs).
   long:
