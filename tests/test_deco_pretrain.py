@@ -237,3 +237,24 @@ def test_extract_features_and_linear_probe():
     acc = dp.linear_probe(x[::2], rng.permutation(y)[::2], x[1::2], rng.permutation(y)[1::2])
     assert acc < 0.7
     assert dp.linear_probe(x[:4], ["a", "a", "b", "b"], x[4:6], ["z", "z"]) == 0.0
+
+
+def test_balanced_accuracy_scores_chance_for_one_answer_however_unbalanced():
+    truth = np.array(["box"] * 2 + ["cylinder"] * 2 + ["shapenetsem"] * 16)
+    # always "shapenetsem": 80 % plain accuracy, chance (1/3) balanced
+    assert dp.balanced_accuracy(np.full(20, "shapenetsem"), truth) == pytest.approx(1 / 3)
+    assert dp.balanced_accuracy(truth, truth) == 1.0
+    right_on_the_few = np.where(truth == "shapenetsem", "box", truth)
+    assert dp.balanced_accuracy(right_on_the_few, truth) == pytest.approx(2 / 3)
+
+
+def test_linear_probe_weights_the_rare_categories():
+    """Nine in ten views of one category, features that overlap: unweighted, the classifier
+    leans to the common category (0.59 balanced here); weighted, it finds the rare one
+    about as often as the overlap allows (0.69 at the best threshold)."""
+    rng = np.random.default_rng(0)
+    y = np.array(["common"] * 360 + ["rare"] * 40)
+    x = rng.normal(size=(400, 4))
+    x[y == "rare", 0] += 1.0
+    score = dp.linear_probe(x[::2], y[::2], x[1::2], y[1::2])
+    assert 0.65 < score < 0.85

@@ -15,9 +15,11 @@ from the benchmark's ``objects/objects.csv`` (else from the names,
 train half has at least two categories and its test half shares some of them: GPNet's
 objects used to give 0.0 % for both encoders because each ShapeNetSem hash was taken
 for a category of its own, so no test category was ever seen in training.  Such a
-probe now gives NaN and ``probe["note"]`` says why; ``probe["majority"]`` is the score
-of always answering the probe-train half's most frequent category (GPNet's objects
-are mostly ``shapenetsem``, so that baseline is high there).
+probe now gives NaN and ``probe["note"]`` says why.  The score is the balanced accuracy
+(:func:`l2g.models.deco_pretrain.linear_probe`): GPNet's objects are mostly
+``shapenetsem``, where plain accuracy scored both encoders under the 82.5 % of always
+answering that.  ``probe["majority"]``, the score of always answering the probe-train
+half's most frequent category, is then 1 / (number of test categories): chance.
 """
 from __future__ import annotations
 
@@ -66,12 +68,13 @@ def probe_note(probe: dict) -> str:
 
 
 def _majority(probe: dict) -> float:
-    """Accuracy of always answering the most frequent probe-train category."""
+    """Balanced accuracy of always answering the most frequent probe-train category."""
+    from l2g.models.deco_pretrain import balanced_accuracy
     train, test = np.asarray(probe["train_labels"]), np.asarray(probe["test_labels"])
     if not len(train) or not len(test):
         return float("nan")
     values, counts = np.unique(train, return_counts=True)
-    return float(np.mean(test == values[np.argmax(counts)]))
+    return balanced_accuracy(np.full(len(test), values[np.argmax(counts)]), test)
 
 
 def pretraining_clouds(data: GPNetData, shapes_npz: str, p: Pretrain, seed: int) -> tuple[list, dict]:
@@ -108,7 +111,7 @@ def pretraining_clouds(data: GPNetData, shapes_npz: str, p: Pretrain, seed: int)
 
 
 def probe_accuracy(encoder, probe: dict) -> float:
-    """Linear-probe accuracy on the probe's test views; NaN when :func:`probe_note`
+    """Linear-probe balanced accuracy on the probe's test views; NaN when :func:`probe_note`
     gives a reason (e.g. no test category seen in training: the answer would be 0)."""
     from l2g.models.deco_pretrain import extract_global_features, linear_probe
     if probe_note(probe):
@@ -144,8 +147,8 @@ def write_pretrain_metrics(result: dict, seconds: float, path: str | Path) -> di
     :func:`pretrain_and_probe`'s result; returns what it wrote."""
     metrics = {"denoise_loss_final": float(result["history"]["denoise"][-1]),
                "contrastive_loss_final": float(result["history"]["contrastive"][-1]),
-               "probe_accuracy_pretrained": float(result["probe_pretrained"]),
-               "probe_accuracy_random": float(result["probe_random"]),
+               "probe_balanced_accuracy_pretrained": float(result["probe_pretrained"]),
+               "probe_balanced_accuracy_random": float(result["probe_random"]),
                "seconds": round(seconds, 1)}
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     Path(path).write_text(json.dumps(metrics, indent=2) + "\n")

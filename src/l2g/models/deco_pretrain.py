@@ -341,12 +341,16 @@ def extract_global_features(encoder: PointEncoder, clouds, unit_sphere: bool = F
 def linear_probe(features_train, labels_train, features_test, labels_test,
                  epochs: int = 300, lr: float = 0.05, weight_decay: float = 1e-4,
                  seed: int = 0) -> float:
-    """Accuracy of a logistic-regression classifier trained on frozen features.
+    """Balanced accuracy of a logistic-regression classifier trained on frozen features.
 
     Features are standardised with the training mean / std; the classifier is one
-    linear layer trained full-batch with Adam on cross-entropy (deterministic for a
-    seed).  Labels can be any hashable values; a test label never seen in training
-    counts as an error.
+    linear layer trained full-batch with Adam on cross-entropy, each class weighted by
+    the inverse of its training frequency (deterministic for a seed).  The score is the
+    mean over the test labels of each label's recall, so answering one category always
+    scores 1 / (number of test labels) however unbalanced the categories (GPNet's
+    objects are 20 boxes, 20 cylinders and 186 ShapeNetSem shapes: plain accuracy
+    there rewards always saying "shapenetsem").  Labels can be any hashable values; a
+    test label never seen in training counts as an error.
     """
     xtr = np.asarray(features_train, dtype=np.float32)
     xte = np.asarray(features_test, dtype=np.float32)
@@ -362,14 +366,20 @@ def linear_probe(features_train, labels_train, features_test, labels_test,
     Xtr = torch.from_numpy((xtr - mean) / std)
     Xte = torch.from_numpy((xte - mean) / std)
     Ytr = torch.tensor([lookup[c] for c in ytr.tolist()])
+    weight = len(Ytr) / (len(classes) * torch.bincount(Ytr, minlength=len(classes)).float())
     W = (torch.randn(xtr.shape[1], len(classes), generator=g) * 0.01).requires_grad_()
     b = torch.zeros(len(classes), requires_grad=True)
     opt = torch.optim.Adam([W, b], lr=lr, weight_decay=weight_decay)
     for _ in range(epochs):
         opt.zero_grad()
-        F.cross_entropy(Xtr @ W + b, Ytr).backward()
+        F.cross_entropy(Xtr @ W + b, Ytr, weight=weight).backward()
         opt.step()
     with torch.no_grad():
         pred = (Xte @ W + b).argmax(1).numpy()
-    truth = np.array([lookup.get(c, -1) for c in yte.tolist()])
-    return float((pred == truth).mean())
+    return balanced_accuracy(classes[pred], yte)
+
+
+def balanced_accuracy(predicted, truth) -> float:
+    """Mean over the labels present in ``truth`` of the share predicted right."""
+    predicted, truth = np.asarray(predicted), np.asarray(truth)
+    return float(np.mean([np.mean(predicted[truth == c] == c) for c in np.unique(truth)]))
