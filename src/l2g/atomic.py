@@ -24,7 +24,8 @@ def atomic_path(path: str | os.PathLike, mode: int = FILE_MODE) -> Iterator[Path
     (made with its parents if need be), on an exception it is removed and ``path`` kept."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    # the temporary keeps the target's extension: np.save, np.savez and savefig read it
+    fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent)
     os.close(fd)
     tmp = Path(name)
     try:
