@@ -299,7 +299,7 @@ stages:
     cmd: python -m l2g.pipeline notebooks/08_report.ipynb 08_report --out reports/${benchmark}/notebooks
     deps:
       - notebooks/08_report.ipynb
-      - src/l2g/report.py
+      - src/l2g/report
       - src/l2g/machine.py      # the CPU named beside Table 5.3
       - src/l2g/claims.py
       - src/l2g/metrics.py

@@ -51,7 +51,7 @@ METRIC_NAMES = {"rule_based_success": "rule-based success", "coverage": "coverag
 COLUMN_NAMES = {**{f"top{p}": f"top {p} %" for p in TOP_PERCENTS},
                 **{c: f"first {k}" for c, k in zip(COUNT_COLUMNS, TOP_COUNTS)}}
 
-THESIS_CSV = Path(__file__).resolve().parents[2] / "docs" / "thesis_tables.csv"
+THESIS_CSV = Path(__file__).resolve().parents[3] / "docs" / "thesis_tables.csv"
 # Table 5.3 of the thesis: seconds per object (min, max, mean), on the thesis' GPU.
 THESIS_5_3 = {"GPNet": (1.18, 44.04, 10.24), "L2G": (0.02, 0.27, 0.08)}
 THESIS_MACHINE = "GPU (thesis)"
