@@ -1,0 +1,187 @@
+"""Where success is lost: per object, how the predicted grasps end in simulation, and how
+far they sit from good annotated grasps (:mod:`l2g.diagnostics`)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from l2g.config import run_name
+from l2g.report.files import save_figure, write_csv
+from l2g.report.markdown import markdown_table, pct
+from l2g.report.runs import study_runs
+from l2g.sim.protocol import Status
+
+#: Simulator status codes -> outcome columns of :func:`object_outcomes` (success, collide_ground, ...).
+OUTCOMES = {int(s): s.name.lower() for s in Status}
+
+
+def object_outcomes(pred, grasps_of) -> pd.DataFrame:
+    """Per object, pooled over its views' kept grasps: how the predictions end in simulation.
+
+    ``pred``: the arrays of a ``data/<benchmark>/eval/<run>_seed<k>_<split>.npz`` (``shapes``, ``centers``,
+    ``quaternions``, ``widths``, ``status``); ``grasps_of(shape)``: the object's annotated
+    grasps (``GPNetData.grasps``).  Columns: shape, grasps, annotated_success (the share of
+    the object's annotated grasps that succeed: how forgiving it is), rule_based_success
+    (headline rule), one share per simulator outcome (:data:`OUTCOMES`), axis_offset_mm
+    (median distance, along each grasp's closing axis, from its centre to the nearest
+    positive annotated grasp within the rule's thresholds, :func:`l2g.diagnostics.object_errors`;
+    NaN when none is), width_gap_mm (median |width - that positive's width|, the same
+    grasps), and failure_share (the object's share of the run's failed grasps).
+    """
+    status = np.asarray(pred["status"])
+    unknown = sorted(set(np.unique(status).tolist()) - set(OUTCOMES))
+    if unknown:
+        raise ValueError(f"unknown simulator status codes {unknown} (known: {sorted(OUTCOMES)})")
+    shapes = np.asarray(pred["shapes"])
+    rows = [_object_outcome(pred, shapes == shape, shape, grasps_of(shape))
+            for shape in sorted(set(shapes.tolist()))]
+    columns = ["shape", "grasps", "annotated_success", "rule_based_success", *OUTCOMES.values(),
+               "axis_offset_mm", "width_gap_mm", "failed"]
+    df = pd.DataFrame(rows, columns=columns)
+    total = df["failed"].sum()
+    df["failure_share"] = df["failed"] / total if total else 0.0
+    return df.drop(columns="failed").sort_values(["success", "shape"], kind="stable").reset_index(drop=True)
+
+
+def _object_outcome(pred, sel: np.ndarray, shape: str, grasps: dict) -> dict:
+    """One object's row of :func:`object_outcomes`: its predicted grasps ``pred[sel]``
+    against its annotated ``grasps``."""
+    from l2g.diagnostics import object_errors
+    from l2g.evaluate import HEADLINE_SYMMETRIC   # (l2g.evaluate imports torch)
+
+    centers, quats, widths, st = (np.asarray(pred[k])[sel] for k in ("centers", "quaternions", "widths", "status"))
+    pos = np.asarray(grasps["success"], bool)
+    err = object_errors(centers, quats, widths, grasps, symmetric=HEADLINE_SYMMETRIC)
+    matched = err["matched"]
+    offset = width_gap = np.nan
+    if matched.any():
+        offset = float(np.median(err["axis_offset_abs_mm"][matched]))
+        width_gap = float(np.median(np.abs(err["width_error_mm"][matched])))
+    return {"shape": shape, "grasps": int(sel.sum()), "annotated_success": float(pos.mean()) if len(pos) else np.nan,
+            "rule_based_success": float(matched.mean()),
+            **{name: float(np.mean(st == code)) for code, name in OUTCOMES.items()},
+            "axis_offset_mm": offset, "width_gap_mm": width_gap, "failed": int(np.sum(st != 0))}
+
+
+def _first_seed_predictions(params, study, run: str) -> Path:
+    path = study.predictions(run, params.seeds[0], "test")
+    if not path.is_file():
+        raise ValueError(f"{path}: missing; run the evaluation stages first (dvc repro)")
+    return path
+
+
+def outcomes_by_object(params, study, runs=None, out_dir: str | Path | None = None) -> pd.DataFrame:
+    """:func:`object_outcomes` of each run's test predictions (its first seed's), one CSV
+    (``outcomes_by_object.csv`` in ``out_dir``, default the benchmark's reports folder,
+    column ``run`` first); default runs: Table 5.1's."""
+    from l2g.data.layout import GPNetData
+
+    data = GPNetData(study.data_root)
+    out_dir = Path(out_dir) if out_dir is not None else study.reports
+    frames = []
+    for run in runs or study_runs(params).table_5_1:
+        path = _first_seed_predictions(params, study, run)
+        frames.append(object_outcomes(np.load(path), data.grasps).assign(
+            run=run_name(params.train.configurations[run])))
+    df = pd.concat(frames, ignore_index=True)
+    df = df[["run", *[c for c in df.columns if c != "run"]]]
+    write_csv(df, Path(out_dir) / "outcomes_by_object.csv", float_format="%.5g")
+    return df
+
+
+def precision_diagnostics(params, study, out_dir: str | Path | None = None) -> tuple[pd.DataFrame, dict]:
+    """:func:`l2g.diagnostics.diagnose` of the headline runs' test predictions (first seed):
+    writes ``diagnostics.csv`` (per object and pooled, by simulator outcome) to ``out_dir``
+    (default the benchmark's reports folder) and ``figures/diagnostics.png``; returns
+    (the summary, {display name: per-grasp errors})."""
+    from l2g.data.layout import GPNetData
+    from l2g.diagnostics import diagnose, plot_diagnostics
+
+    data = GPNetData(study.data_root)
+    out_dir = Path(out_dir) if out_dir is not None else study.reports
+    summaries, errors = [], {}
+    for run in study_runs(params).headline:
+        path = _first_seed_predictions(params, study, run)
+        name = run_name(params.train.configurations[run])
+        errors[name], summary = diagnose(data, path, run=name)
+        summaries.append(summary)
+    summary = pd.concat(summaries, ignore_index=True)
+    write_csv(summary, out_dir / "diagnostics.csv", float_format="%.5g")
+    (out_dir / "figures").mkdir(exist_ok=True)
+    plot_diagnostics(errors, out_dir / "figures" / "diagnostics.png")
+    return summary, errors
+
+
+# --------------------------------------------------------------------------- Markdown and figure
+def diagnostics_markdown(summary: pd.DataFrame) -> str:
+    """The pooled rows of :func:`precision_diagnostics`: per run and outcome, how far the
+    grasps sit from the nearest good annotated grasp (matched: within the rule's thresholds)."""
+    signed = lambda x: "-" if np.isnan(x) else f"{x:+.1f}"  # noqa: E731
+    plain = lambda x: "-" if np.isnan(x) else f"{x:.1f}"    # noqa: E731
+    groups = {"all": "all grasps", "success": "success", "collide_object": "collide object",
+              "collide_ground": "collide table"}
+    pooled = summary[(summary["shape"] == "all") & summary["group"].isin(list(groups))]
+    rows = [[r.run, groups[r.group], r.grasps, pct(r.share_of_object), pct(r.matched),
+             f"{signed(r.width_error_mm_median)} ({signed(r.width_error_mm_p10)}, {signed(r.width_error_mm_p90)})",
+             plain(r.axis_offset_abs_mm_median), plain(r.perp_offset_mm_median)]
+            for r in pooled.itertuples()]
+    return markdown_table(["run", "outcome", "grasps", "share (%)", "matched (%)",
+                           "width error, median (p10, p90) (mm)", "|offset along closing axis|, median (mm)",
+                           "offset across it, median (mm)"], rows)
+
+
+def outcomes_markdown(outcomes: pd.DataFrame, worst: int = 5) -> str:
+    """Per run, the ``worst`` objects by simulation success and the share of the run's
+    failed grasps they hold."""
+    mm = lambda x: "-" if np.isnan(x) else f"{x:.1f}"  # noqa: E731
+    parts = []
+    for run, df in outcomes.groupby("run", sort=False):
+        top = df.head(worst)
+        objects = "object with the lowest simulation success holds" if len(top) == 1 else \
+            "objects with the lowest simulation success hold"
+        parts.append(f"**{run}**: the {len(top)} {objects} {pct(top['failure_share'].sum())} % of its "
+                     f"failed grasps.\n")
+        parts.append(markdown_table(
+            ["object", "grasps", "annotated success (%)", "rule-based (%)", "simulation (%)",
+             "collide object (%)", "collide table (%)", "fallen (%)", "offset along closing axis (mm)",
+             "width gap (mm)", "share of failures (%)"],
+            [[r.shape, r.grasps, pct(r.annotated_success), pct(r.rule_based_success), pct(r.success),
+              pct(r.collide_object), pct(r.collide_ground), pct(r.fallen), mm(r.axis_offset_mm),
+              mm(r.width_gap_mm), pct(r.failure_share)]
+             for r in top.itertuples()]))
+    return "\n".join(parts)
+
+
+def plot_outcomes_by_object(outcomes: pd.DataFrame, out_dir: str | Path):
+    """Stacked bars per object of how its grasps end in simulation, one panel per run,
+    objects in the order of the last run's simulation success (L2G-DeCo in Table 5.1's
+    order); a dot marks the rule-based success."""
+    import matplotlib.pyplot as plt
+    runs = list(dict.fromkeys(outcomes["run"]))
+    order = outcomes[outcomes["run"] == runs[-1]]["shape"].tolist()
+    order += sorted(set(outcomes["shape"]) - set(order))
+    fig, axes = plt.subplots(1, len(runs), figsize=(3.6 * len(runs), 0.22 * len(order) + 2.0), sharey=True,
+                             squeeze=False)
+    colours = {"success": "tab:green", "collide_object": "tab:red", "collide_ground": "tab:brown",
+               "fallen": "tab:orange", "untouched": "tab:gray", "timeout": "tab:purple"}
+    y = np.arange(len(order))
+    for ax, run in zip(axes[0], runs):
+        df = outcomes[outcomes["run"] == run].set_index("shape").reindex(order)
+        left = np.zeros(len(order))
+        for name, colour in colours.items():
+            values = df[name].astype(float).fillna(0.0).to_numpy()   # a run without grasps: no rows
+            ax.barh(y, values, left=left, color=colour, label=name.replace("_", " "), height=0.8)
+            left += values
+        ax.plot(df["rule_based_success"].astype(float), y, "k.", markersize=4, label="rule-based success")
+        ax.set_title(run, fontsize=9)
+        ax.set_xlim(0, 1)
+        ax.set_xlabel("share of the object's grasps")
+    axes[0][0].set_yticks(y, order, fontsize=7)
+    axes[0][0].invert_yaxis()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    save_figure(fig, Path(out_dir) / "outcomes_by_object.png", dpi=110)
+    return fig
