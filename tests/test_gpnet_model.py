@@ -9,6 +9,7 @@ from l2g import geometry as g
 from l2g.data.views import visible_grasps
 from l2g.models.gpnet import (GPNet, grasp_nms, load_checkpoint, make_anchors,
                               make_proposals, proposal_labels, save_checkpoint)
+from l2g.models.gpnet import inference, losses, targets
 
 SMALL = dict(encoder="pointnet", local_k=16, max_proposals_train=256, cls_grasps=64,
              chunk_size=512, head_width=0.25)
@@ -174,17 +175,112 @@ def test_proposal_sample_is_one_quarter_successful_one_quarter_failed_half_negat
     assert len(t["reg_contact"]) == 100          # the successful quarter is regressed
 
 
+def test_sample_counts_split_half_positive_and_give_a_missing_kind_s_share_away():
+    assert targets.sample_counts(4000, 10, 10, 10, 0.5) == (1000, 1000, 2000)     # GPNet's
+    assert targets.sample_counts(8, 2, 4, 2, 0.25) == (1, 3, 4)
+    assert targets.sample_counts(8, 2, 0, 5, 0.25) == (4, 0, 4)        # no failed positive
+    assert targets.sample_counts(8, 0, 3, 5, 0.5) == (0, 4, 4)         # no successful one
+    assert targets.sample_counts(8, 2, 4, 0, 0.5) == (4, 4, 0)         # no negative
+    assert targets.sample_counts(8, 0, 0, 5, 0.5) == (0, 0, 8)         # no positive
+
+
+def test_view_targets_of_a_tiny_view_by_hand():
+    """Points p0, p1, p2 at z = 2 cm; a successful grasp p0-p1 (centre (0, 0, 2) cm) and a
+    failed one from p2 (centre (0, 1, 2) cm).  The box holds 4 anchors, x = -+1.1,
+    y = 1.1, z = 1.1 / 3.3 cm; within 19 mm of the successful centre: anchors 0 and 2 (the
+    z = 1.1 cm ones), of the failed one: all four.  Keys are point * 4 + anchor."""
+    p = np.array([[-0.03, 0, 0.02], [0.03, 0, 0.02], [0, 0.03, 0.02]])
+    c1, c2 = p[[0, 2]], np.array([[0.03, 0, 0.02], [0, -0.01, 0.02]])
+    centres, quats, widths = g.contacts_to_grasp(c1, c2, np.array([0.3, -0.5]))
+    batch = {"gt_centers": centres, "gt_quats": quats, "gt_widths": widths,
+             "gt_labels": np.array([1.0, 0.0])}
+    cfg = dict(GPNet(**SMALL).config, positive_radius=0.019, outside_anchors=0,
+               max_proposals_train=8, cls_grasps=4, cls_positive_fraction=0.5)
+    t = targets.view_targets(p, batch, cfg, np.random.default_rng(0))
+    np.testing.assert_allclose(t["anchors"], [[-0.011, 0.011, 0.011], [-0.011, 0.011, 0.033],
+                                              [0.011, 0.011, 0.011], [0.011, 0.011, 0.033]],
+                               atol=1e-7)
+    # positives: keys 0, 2 (successful), 8..11 (failed); negatives: keys 1, 3.  Of 8: 2 + 2
+    # positives, 4 negatives (both negative keys, then repeats)
+    assert t["prop_label"].tolist() == [1] * 4 + [0] * 4
+    keys = t["prop_contact"] * 4 + t["prop_anchor"]
+    assert sorted(keys[:2]) == [0, 2] and set(keys[2:4]) <= {8, 9, 10, 11}
+    assert len(set(keys[2:4])) == 2 and set(keys[4:]) == {1, 3}
+    # regressed: the two successful proposals, towards the successful centre, one pitch each
+    assert t["reg_contact"].tolist() == [0, 0] and t["reg_anchor"].tolist() == keys[:2].tolist()
+    np.testing.assert_allclose(t["reg_offset"] * 0.019, centres[0] - t["anchors"][keys[:2]],
+                               atol=1e-7)
+    assert t["ang_row"].tolist() == [0, 1]
+    np.testing.assert_allclose(t["ang_cos"], [0.3, 0.3], atol=1e-6)
+    # classifier grasps: 2 successful (the one, twice) and 2 failed (the other, twice)
+    assert t["cls_label"].tolist() == [1, 1, 0, 0]
+    np.testing.assert_allclose(t["cls_c1"], p[[0, 0, 2, 2]], atol=1e-7)
+    np.testing.assert_allclose(t["cls_cos"], [0.3, 0.3, -0.5, -0.5], atol=1e-6)
+    # the batch's own classifier grasps replace the drawn ones
+    own = {**batch, "cls_contacts": np.stack([c1, c2], 1), "cls_cos": np.array([0.1, 0.2]),
+           "cls_labels": np.array([0.0, 1.0])}
+    t2 = targets.view_targets(p, own, cfg, np.random.default_rng(0))
+    assert t2["cls_label"].tolist() == [0, 1] and t2["cls_cos"].tolist() == [0.1, 0.2]
+    np.testing.assert_allclose(t2["cls_centre"], (c1 + c2) / 2)
+
+
+def test_each_regressed_row_gathers_every_pitch_of_its_key():
+    """Rows ask for keys 3, 1, 2, 1 of the sorted keys 1, 1, 3 (cosines 0.1, 0.2, 0.3)."""
+    row, cos = targets._gather_rows(np.array([1, 1, 3]), np.array([0.1, 0.2, 0.3]),
+                                    np.array([3, 1, 2, 1]))
+    assert row.tolist() == [0, 1, 1, 3, 3] and cos.tolist() == [0.3, 0.1, 0.2, 0.1, 0.2]
+
+
+def test_view_targets_are_the_model_s_targets_and_follow_its_generator():
+    """GPNet._targets is view_targets on the model's config and generator: the same
+    generator state gives the same draws, another state other draws."""
+    pts, batch = cylinder_view(n=200)
+    model = GPNet(**SMALL, seed=4)
+    state = model.get_rng_state()
+    mine = model._targets(pts, batch)
+    again = targets.view_targets(pts, batch, model.config, np.random.default_rng(4))
+    assert mine.keys() == again.keys()
+    assert all(np.array_equal(mine[k], again[k]) for k in mine)
+    other = targets.view_targets(pts, batch, model.config, np.random.default_rng(5))
+    assert not np.array_equal(mine["prop_contact"], other["prop_contact"])
+    model.set_rng_state(state)
+    assert np.array_equal(model._targets(pts, batch)["prop_anchor"], mine["prop_anchor"])
+
+
 def test_multi_angle_loss_on_a_hand_computed_case():
-    model = GPNet(**SMALL, angle_eps=0.1)
     pred = torch.tensor([0.5, -0.2])
     row = torch.tensor([0, 0, 0, 1])
     target = torch.tensor([0.2, 0.6, 0.9, -0.2])
     # row 0: d = 0.09, 0.01, 0.16 (M = 3): (1 - 0.1 * 4/3) * 0.01 + 0.1/3 * 0.26
     # row 1: d = 0 (M = 1)
     want = ((1 - 0.1 * 4 / 3) * 0.01 + 0.1 / 3 * 0.26 + 0.0) / 2
-    got = model._angle_loss(pred, row, target)
+    got = losses.angle_loss(pred, row, target, eps=0.1)
     assert got.item() == pytest.approx(want, rel=1e-6)
     assert got.item() != pytest.approx(((0.26 + 0.0) / 2), rel=1e-3)     # not a plain sum
+
+
+def test_the_loss_terms_are_zero_or_least_for_a_perfect_prediction():
+    labels = torch.tensor([1.0, 0.0, 1.0])
+    right, wrong = 20 * (2 * labels - 1), -20 * (2 * labels - 1)
+    for term in (losses.proposal_loss, losses.grasp_loss):
+        loss, acc = term(right, labels)
+        assert loss.item() < 1e-8 and acc.item() == 1.0
+        bad, acc = term(wrong, labels)
+        assert bad.item() > 19 and acc.item() == 0.0
+    # a logit of exactly 0 reads negative for a proposal, positive for a grasp, as inference
+    assert losses.proposal_loss(torch.zeros(2), torch.tensor([0.0, 1.0]))[1].item() == 0.5
+    assert losses.grasp_loss(torch.zeros(2), torch.tensor([0.0, 1.0]))[1].item() == 0.5
+    assert losses.proposal_loss(torch.zeros(1), torch.zeros(1))[1].item() == 1.0
+    assert losses.grasp_loss(torch.zeros(1), torch.ones(1))[1].item() == 1.0
+    off = torch.tensor([[0.1, -0.2, 0.3], [0.0, 0.5, -0.5]])
+    assert losses.offset_loss(off, off).item() == 0.0
+    # (0.1^2 + 0.2^2) summed over x, y, z, then averaged over the two rows
+    moved = off + torch.tensor([[0.1, 0.2, 0.0], [0.0, 0.0, 0.0]])
+    assert losses.offset_loss(moved, off).item() == pytest.approx(0.05 / 2, rel=1e-6)
+    cos, row = torch.tensor([0.5, -0.2]), torch.tensor([0, 1])
+    assert losses.angle_loss(cos, row, cos.clone(), eps=0.01).item() == 0.0
+    assert losses.angle_loss(cos + 0.1, row, cos, eps=0.01).item() > 0
+    assert losses.total_loss(*map(torch.tensor, (1.0, 2.0, 3.0, 4.0)), w_angle=0.5).item() == 8.5
 
 
 def test_the_loss_uses_the_multi_angle_term_on_its_own_targets(monkeypatch):
@@ -202,9 +298,9 @@ def test_the_loss_uses_the_multi_angle_term_on_its_own_targets(monkeypatch):
                  gt_widths=torch.tensor(widths, dtype=torch.float32), gt_labels=torch.ones(len(cos)))
     model = GPNet(**SMALL)
     seen = {}
-    targets, regress = GPNet._targets, GPNet._regress
-    monkeypatch.setattr(GPNet, "_targets", lambda self, *a: seen.setdefault("t", targets(self, *a)))
-    monkeypatch.setattr(GPNet, "_regress", lambda self, *a: seen.setdefault("r", regress(self, *a)))
+    view_targets, regress = GPNet._targets, GPNet.regress
+    monkeypatch.setattr(GPNet, "_targets", lambda self, *a: seen.setdefault("t", view_targets(self, *a)))
+    monkeypatch.setattr(GPNet, "regress", lambda self, *a: seen.setdefault("r", regress(self, *a)))
     with torch.no_grad():
         out = model.loss(batch)
     t, cos = seen["t"], seen["r"][1].numpy().astype(np.float64)
@@ -344,6 +440,45 @@ def test_predict_outputs_are_valid():
         model.predict(np.zeros((5, 2)))
 
 
+def test_slot_pool_is_the_weighted_sum_of_its_slots_by_table_or_by_gather():
+    """relu(sum_k W_k (f[idx_k] + e) + b), the same whether the per-point table is used."""
+    from l2g.models.gpnet.network import _SlotPool
+    torch.manual_seed(0)
+    pool = _SlotPool(k=3, c_in=4, c_out=5)
+    feats, emb = torch.randn(6, 4), torch.randn(10, 4)
+    idx = torch.randint(0, 6, (10, 3))
+    by_hand = torch.relu(torch.einsum("pkc,kcd->pd", feats[idx] + emb[:, None], pool.weight)
+                         + pool.bias)
+    assert pool.use_table(6, 10) and not pool.use_table(6, 5)
+    torch.testing.assert_close(pool(feats, idx, emb, table=pool.table(feats)), by_hand)
+    torch.testing.assert_close(pool(feats, idx, emb, chunk=4), by_hand)
+    assert (by_hand == 0).any() and (by_hand > 0).any()          # the ReLU acts
+
+
+def test_the_network_and_inference_alone_predict_what_gpnet_predicts():
+    """A bare GPNetNetwork with GPNet's weights, run by inference.predict_grasps, gives
+    GPNet.predict's grasps exactly; the stages keep their gates (score, width, z)."""
+    from l2g.models.encoders import build_encoder
+    from l2g.models.gpnet.network import GPNetNetwork
+    torch.manual_seed(0)
+    pts, _ = cylinder_view(n=250)
+    model = open_gates(GPNet(**SMALL))
+    net = GPNetNetwork(build_encoder("pointnet"), dict(model.config))
+    net.load_state_dict(model.state_dict())
+    net.eval()
+    want = model.predict(pts, nms=False)
+    with torch.no_grad():
+        got = inference.predict_grasps(net, pts.astype(np.float64), nms=False)
+        top = inference.predict_grasps(net, pts.astype(np.float64), top_k=3)
+    assert got.keys() == want.keys() and len(got["scores"]) > 0
+    for k in want:
+        assert np.array_equal(got[k], want[k]), k
+    assert np.array_equal(top["centers"], model.predict(pts, top_k=3)["centers"])
+    assert (got["widths"] < 0.085).all() and (got["centers"][:, 2] > 0).all()
+    assert (got["scores"] >= 0.5).all()
+    assert inference.predict_grasps(net, np.zeros((0, 3)))["n_proposals"] == 0
+
+
 def test_predicted_centres_decode_the_offset_as_training_scales_it():
     """A constant offset v out of the regressor: every centre is an anchor + 0.038 m * v,
     the scale of the training targets (positive_radius)."""
@@ -367,7 +502,7 @@ def test_gpnet_neighbourhood_ranks_by_distance_inflated_along_the_anchor_directi
     """Ranked by |p - c| (1 + |cos|) with the contact-to-anchor direction: a point 3.5 mm
     along it (7 mm) ranks after one 4 mm across it (4 mm); one 12 mm away is beyond the
     11 mm radius and its slot repeats the best point, the contact itself."""
-    from l2g.models.gpnet import _neighbourhood
+    from l2g.models.gpnet.network import _neighbourhood
     points = torch.tensor([[0.0, 0, 0], [0.0035, 0, 0], [0, 0.004, 0], [0, 0.012, 0]])
     contacts, toward = points[:1], torch.tensor([[0.05, 0, 0]])
     candidates = torch.tensor([[0, 1, 2, 3]])
