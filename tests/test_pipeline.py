@@ -1,5 +1,7 @@
 """The stage notebooks, and the whole study end to end at the smoke scale in a temporary
 copy of the repository."""
+import base64
+import io
 import os
 import shutil
 import subprocess
@@ -13,7 +15,7 @@ import pytest
 
 from l2g.config import load_params
 from l2g.study import Study
-from l2g.pipeline import SUMMARY_PREFIX, summary_line
+from l2g.pipeline import STYLESHEET, SUMMARY_PREFIX, relink, render_page, summary_line
 
 ROOT = Path(__file__).resolve().parents[1]
 TOPS = ["top10", "top30", "top50", "top100"]
@@ -106,6 +108,129 @@ def test_kernel_is_not_interrupted_on_shutdown_but_still_on_request():
 
     before_shutdown, sent = asyncio.run(signals_sent())
     assert before_shutdown == [signal.SIGINT] and sent == [signal.SIGINT]
+
+
+def _png(colour: tuple[int, int, int], size=(120, 80)) -> bytes:
+    from PIL import Image
+    buf = io.BytesIO()
+    Image.new("RGB", size, colour).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+RED, GREEN = (230, 20, 20), (20, 200, 20)
+
+
+def _figure_notebook(*images: bytes, source: str = "show()"):
+    """An executed notebook whose one code cell displays ``images`` (as a figure would)."""
+    nb = nbformat.v4.new_notebook()
+    outputs = [nbformat.v4.new_output("display_data", data={
+        "image/png": base64.b64encode(data).decode() + "\n", "text/plain": "<Figure>"}) for data in images]
+    nb.cells = [nbformat.v4.new_code_cell(source, execution_count=1, outputs=outputs)]
+    return nb
+
+
+def _imgs(page: Path) -> list[str]:
+    from bs4 import BeautifulSoup
+    return [img["src"] for img in BeautifulSoup(page.read_text(), "html.parser").find_all("img")]
+
+
+@pytest.fixture
+def benchmark_reports(tmp_path):
+    """reports/<benchmark>/ with a figure the stage wrote (red) and one it did not."""
+    reports = tmp_path / "reports" / "bench"
+    (reports / "figures").mkdir(parents=True)
+    (reports / "figures" / "red figure.png").write_bytes(_png(RED))
+    return reports
+
+
+def test_a_page_links_the_figure_it_shows_and_embeds_the_others(benchmark_reports):
+    notebooks = benchmark_reports / "notebooks"
+    page = render_page(_figure_notebook(_png(RED), _png(GREEN)), notebooks / "stage.html")
+    red, green = _imgs(page)
+    assert red == "../figures/red%20figure.png"
+    assert (page.parent / "../figures/red figure.png").read_bytes() == _png(RED)   # resolves from the page
+    assert base64.b64encode(_png(RED)).decode() not in page.read_text()             # no base64 copy left
+    assert green.startswith("data:image/png;base64,")                                 # on no file: embedded
+    assert base64.b64decode(green.split(",", 1)[1]) == _png(GREEN)
+
+
+def test_the_pages_of_a_folder_share_one_stylesheet(benchmark_reports):
+    from bs4 import BeautifulSoup
+    notebooks = benchmark_reports / "notebooks"
+    pages = [render_page(_figure_notebook(_png(GREEN), source=f"cell({i})"), notebooks / f"stage_{i}.html")
+             for i in range(2)]
+    assert sorted(p.name for p in notebooks.iterdir()) == ["stage_0.html", "stage_1.html", STYLESHEET]
+    css = (notebooks / STYLESHEET).read_text()
+    assert ".jp-Notebook" in css and "--jp-cell-inprompt-font-color" in css and len(css) > 100_000
+    for page in pages:
+        head = BeautifulSoup(page.read_text(), "html.parser").head
+        assert head.find_all("style") == []
+        assert [link["href"] for link in head.find_all("link", rel="stylesheet")] == [STYLESHEET]
+        assert page.stat().st_size < 50_000, "the page still holds the stylesheet"
+
+
+def test_a_figure_from_before_the_stage_is_not_linked(benchmark_reports):
+    """Only what the stage itself wrote is linked: an older file may be another stage's,
+    rewritten later with other content."""
+    import time
+    later = time.time() + 60
+    page = render_page(_figure_notebook(_png(RED)), benchmark_reports / "notebooks" / "stage.html", since=later)
+    assert _imgs(page)[0].startswith("data:image/png;base64,")
+
+
+def test_an_existing_page_relinks_to_what_the_renderer_writes(benchmark_reports, tmp_path):
+    """relink() turns a page rendered before (stylesheet inlined, figures embedded) into the
+    page render_page() writes; a second pass changes nothing."""
+    import nbconvert
+    nb = _figure_notebook(_png(RED), _png(GREEN))
+    old = benchmark_reports / "notebooks" / "old.html"
+    old.parent.mkdir()
+    html, _ = nbconvert.HTMLExporter().from_notebook_node(nb)
+    old.write_text(html)
+    new = render_page(nb, benchmark_reports / "notebooks" / "new.html")
+    relink(old)
+    assert old.read_text() == new.read_text()
+    relink(old)
+    assert old.read_text() == new.read_text()
+    assert sorted(p.name for p in old.parent.iterdir()) == ["new.html", "old.html", STYLESHEET]
+
+
+def test_another_stylesheet_gets_its_own_file(benchmark_reports):
+    """A page rendered with other CSS (another nbconvert) must not restyle the folder's
+    pages under them: its stylesheet gets a name of its own."""
+    notebooks = benchmark_reports / "notebooks"
+    notebooks.mkdir()
+    (notebooks / STYLESHEET).write_text("body { color: red; }\n")
+    page = render_page(_figure_notebook(), notebooks / "stage.html")
+    assert (notebooks / STYLESHEET).read_text() == "body { color: red; }\n"
+    link = [p.name for p in notebooks.glob("style-*.css")]
+    assert len(link) == 1 and f'href="{link[0]}"' in page.read_text()
+
+
+def test_a_rendered_page_displays_its_linked_figure_and_stylesheet(benchmark_reports, tmp_path):
+    """Headless Chromium draws the linked figure (its red) and applies the linked stylesheet
+    (the code cell's grey input box, the theme's #f5f5f5); the same page moved away from
+    its files draws neither."""
+    import numpy as np
+    from PIL import Image
+
+    from l2g.viz import find_chromium, screenshot
+    if find_chromium() is None:
+        pytest.skip("no chromium on PATH")
+    page = render_page(_figure_notebook(_png(RED)), benchmark_reports / "notebooks" / "stage.html")
+    assert not _imgs(page)[0].startswith("data:")
+    moved = tmp_path / "elsewhere" / "stage.html"
+    moved.parent.mkdir()
+    shutil.copy(page, moved)
+
+    def seen(html: Path) -> tuple[int, int]:
+        rgb = np.asarray(Image.open(screenshot(html, html.with_suffix(".png"), size=(800, 400))).convert("RGB"))
+        return int((rgb == RED).all(axis=-1).sum()), int((rgb == 245).all(axis=-1).sum())
+
+    red, grey = seen(page)
+    assert red == 120 * 80 and grey > 5000, (red, grey)
+    red, grey = seen(moved)
+    assert red == 0 and grey < 100, (red, grey)     # a few anti-aliased text pixels at most
 
 
 def _copy_repository(dest: Path) -> None:

@@ -3,7 +3,11 @@
     python -m l2g.pipeline notebooks/01_data_preparation.ipynb prepare [--out DIR] [-p run l2g_deco]
 
 The executed notebook and its HTML go to ``<DIR>/<name>.{ipynb,html}`` (dvc.yaml:
-``reports/<benchmark>/notebooks``).
+``reports/<benchmark>/notebooks``).  The pages of a folder share one stylesheet,
+``<DIR>/style.css``, and an output image that is byte for byte a file the stage wrote under
+``<DIR>/..`` (``reports/<benchmark>/``, e.g. ``figures/*.png``) links that file instead of
+holding a base64 copy: :func:`share_assets`, which :func:`relink` applies to a page
+already rendered.
 A failing cell fails the command (exit code 1) after the partial notebook is saved.
 
 In the terminal a stage shows what its notebook prints, its progress bars (as text)
@@ -15,16 +19,26 @@ to papermill over local IPC sockets, not TCP.
 from __future__ import annotations
 
 import argparse
+import base64
+import binascii
+import hashlib
 import os
 import re
 import shutil
 import sys
 import tempfile
 import time
+import urllib.parse
 from pathlib import Path
+
+from l2g.atomic import write_text
 
 OUT_DIR = Path("reports/notebooks")
 SUMMARY_PREFIX = "summary:"
+#: The stylesheet the pages of one notebooks folder share (nbconvert's, ~260 kB).
+STYLESHEET = "style.css"
+#: Files an embedded image may be a copy of (by suffix).
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".gif")
 
 # Run in the kernel before the notebook: tqdm.auto would draw ipywidgets, which a batch
 # run has no frontend to show; text bars reach the terminal (and the notebook) instead.
@@ -107,9 +121,120 @@ def summary_line(notebook) -> str | None:
     return found
 
 
+def _image_files(root: Path, since: float | None) -> dict[int, list[Path]]:
+    """The image files under ``root`` (modified at or after ``since``, where given), by size;
+    hidden ones (an atomic write's temporary) left out."""
+    found: dict[int, list[Path]] = {}
+    if not root.is_dir():
+        return found
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames[:] = sorted(d for d in dirnames if not d.startswith("."))
+        for name in sorted(filenames):
+            if name.startswith(".") or not name.lower().endswith(IMAGE_SUFFIXES):
+                continue
+            path = Path(dirpath) / name
+            stat = path.stat()
+            if since is None or stat.st_mtime >= since:
+                found.setdefault(stat.st_size, []).append(path)
+    return found
+
+
+def _same_file(data: bytes, candidates: list[Path], root: Path) -> Path | None:
+    """The first of ``candidates`` holding exactly ``data``: figures/ first, then the
+    shallowest, then by name."""
+    def order(path: Path):
+        rel = path.relative_to(root).parts
+        return (rel[0] != "figures", len(rel), rel)
+    for path in sorted(candidates, key=order):
+        if path.read_bytes() == data:
+            return path
+    return None
+
+
+def _stylesheet(folder: Path, css: str) -> str:
+    """Puts ``css`` in the folder's shared stylesheet and returns its name: STYLESHEET,
+    unless that file holds another stylesheet (a page rendered by another nbconvert), then a
+    name of its own, ``style-<hash>.css``, so that no page's look changes under it."""
+    path = folder / STYLESHEET
+    if path.is_file() and path.read_text(encoding="utf-8") != css:
+        path = folder / f"style-{hashlib.sha256(css.encode()).hexdigest()[:10]}.css"
+    if not (path.is_file() and path.read_text(encoding="utf-8") == css):
+        write_text(path, css)
+    return path.name
+
+
+def share_assets(html: str, page: str | Path, root: str | Path | None = None,
+                 since: float | None = None) -> str:
+    """The nbconvert page ``html`` (to be written at ``page``) made to share what it would
+    otherwise copy.  The stylesheets of its <head> go to one file in the page's folder
+    (:func:`_stylesheet`), linked where the first of them was (the cascade's order kept).
+    An embedded ``data:image/...;base64`` image that is byte for byte a file under ``root``
+    (default: the folder above the page's, reports/<benchmark>/) becomes a relative link to
+    that file; with ``since`` (a time.time()) only files modified since then count, those
+    the stage wrote, so a page never shows another stage's later file.  Other images stay
+    embedded.
+
+    nbconvert offers neither: its lab template inlines every stylesheet (``include_css``),
+    ``HTMLExporter.embed_images`` concerns markdown images only, and an output links its
+    image only through ``output.metadata.filenames``, which a page rendered before cannot
+    get.  So this edits the page through BeautifulSoup, as HTMLExporter itself finishes
+    its pages (alt texts, tabindex), and applies as well to a page rendered before
+    (:func:`relink`)."""
+    from bs4 import BeautifulSoup
+
+    page = Path(page)
+    root = Path(root) if root is not None else page.parent.parent
+    soup = BeautifulSoup(html, features="html.parser")
+    styles = soup.head.find_all("style", recursive=False) if soup.head else []
+    if styles:
+        css = "\n".join(style.string or "" for style in styles)
+        link = soup.new_tag("link", rel="stylesheet", href=_stylesheet(page.parent, css))
+        styles[0].replace_with(link)
+        for style in styles[1:]:
+            style.decompose()
+    files = None
+    for img in soup.find_all("img", src=re.compile(r"^data:image/[\w.+-]+;base64,")):
+        try:
+            data = base64.b64decode("".join(img["src"].split(",", 1)[1].split()), validate=True)
+        except (binascii.Error, ValueError):
+            continue
+        if files is None:
+            files = _image_files(root, since)
+        same = _same_file(data, files.get(len(data), []), root)
+        if same is not None:
+            img["src"] = urllib.parse.quote(Path(os.path.relpath(same, page.parent)).as_posix())
+    if styles:
+        # A parse keeps one of the blank lines that follow a void element (the <link>): the
+        # page parsed once more is what a later parse gives, so relink() then changes nothing.
+        return str(BeautifulSoup(str(soup), features="html.parser"))
+    return str(soup)
+
+
+def relink(page: str | Path, root: str | Path | None = None) -> Path:
+    """:func:`share_assets` applied to a page rendered before (any file under ``root`` counts);
+    rewrites it, and returns its path."""
+    page = Path(page)
+    write_text(page, share_assets(page.read_text(encoding="utf-8"), page, root))
+    return page
+
+
+def render_page(notebook, page: str | Path, since: float | None = None) -> Path:
+    """Renders the executed ``notebook`` (a NotebookNode) to the HTML file ``page``, sharing
+    its stylesheet and linking its images as :func:`share_assets` does; returns ``page``."""
+    import nbconvert
+
+    # A cell tagged "hide-input" shows only its output (the report opens on its answer).
+    exporter = nbconvert.HTMLExporter()
+    exporter.register_preprocessor(nbconvert.preprocessors.TagRemovePreprocessor(
+        remove_input_tags={"hide-input"}, enabled=True), enabled=True)
+    html, _ = exporter.from_notebook_node(notebook)
+    page = Path(page)
+    page.parent.mkdir(parents=True, exist_ok=True)
+    return write_text(page, share_assets(html, page, since=since))
+
+
 def run_notebook(notebook: str | Path, name: str, parameters: dict | None = None,
                  out_dir: str | Path = OUT_DIR) -> Path:
-    import nbconvert
     import nbformat
     import papermill
     from papermill.engines import papermill_engines
@@ -120,6 +245,7 @@ def run_notebook(notebook: str | Path, name: str, parameters: dict | None = None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     executed = out_dir / f"{name}.ipynb"
+    started = time.time()
     try:
         papermill.execute_notebook(str(notebook), str(executed), parameters=parameters or {},
                                    engine_name="l2g", kernel_name="python3", progress_bar=False,
@@ -127,12 +253,7 @@ def run_notebook(notebook: str | Path, name: str, parameters: dict | None = None
                                    cwd=str(Path.cwd()))
     finally:
         if executed.is_file():
-            # A cell tagged "hide-input" shows only its output (the report opens on its answer).
-            exporter = nbconvert.HTMLExporter()
-            exporter.register_preprocessor(nbconvert.preprocessors.TagRemovePreprocessor(
-                remove_input_tags={"hide-input"}, enabled=True), enabled=True)
-            html, _ = exporter.from_notebook_node(nbformat.read(executed, as_version=4))
-            (out_dir / f"{name}.html").write_text(html)
+            render_page(nbformat.read(executed, as_version=4), out_dir / f"{name}.html", since=started)
     return executed
 
 
