@@ -1,7 +1,10 @@
 # The study.  Each stage runs one notebook (papermill) over the src/l2g library; the
-# executed notebooks are rendered to reports/<benchmark>/notebooks/*.html.  Every path is
-# under the benchmark's name (params.yaml `benchmark:`; the layout: src/l2g/study.py),
-# every trained or evaluated file under <run>_seed<k> (one per seed of `seeds:`).
+# executed notebooks are rendered to reports/<benchmark>/notebooks/*.html, which share that
+# folder's style.css (each stage writes the same file, so it is no stage's output) and
+# link a figure the stage wrote under reports/<benchmark>/ instead of embedding it
+# (src/l2g/pipeline.py).  Every path is under the benchmark's name (params.yaml
+# `benchmark:`; the layout: src/l2g/study.py), every trained or evaluated file under
+# <run>_seed<k> (one per seed of `seeds:`).
 stages:
   prepare:
     cmd: python -m l2g.pipeline notebooks/01_data_preparation.ipynb 01_data_preparation --out reports/${benchmark}/notebooks
@@ -52,7 +55,6 @@ stages:
       - models/${benchmark}/deco_pretrained.pt
       - reports/${benchmark}/notebooks/02_deco_pretraining.html:
           cache: false
-    metrics:
       - reports/${benchmark}/pretrain_metrics.json:
           cache: false
 
@@ -352,9 +354,32 @@ stages:
           cache: false
       - reports/${benchmark}/notebooks/08_report.html:
           cache: false
-    metrics:
       - reports/${benchmark}/metrics.json:
           cache: false
+
+  headline:
+    # What `dvc metrics show` prints (the `metrics:` section below): one file per run,
+    # reports/<benchmark>/headline/<run>.json, with Table 5.1's simulation success and
+    # coverage at the top 10 / 100 % (metrics.json's numbers) and the timed runs' speed-up
+    # over GPNet-PointNet++ (src/l2g/headline.py).  metrics.json keeps the whole set.
+    cmd: python -m l2g.headline reports/${benchmark}
+    deps:
+      - src/l2g/headline.py
+      - reports/${benchmark}/metrics.json
+      - reports/${benchmark}/table_5_3.csv
+    outs:
+      - reports/${benchmark}/headline:
+          cache: false
+
+# `dvc metrics show`: a row per benchmark and run (reports/<benchmark>/headline/<run>.json,
+# the `headline` stage), a column per number: both benchmarks in one table of ~100
+# columns.  Each benchmark is named, since the other one's committed report is shown too;
+# a benchmark of your own: add its folder.  `dvc metrics diff` compares these across
+# revisions; metrics.json (with the claims' verdicts) and pretrain_metrics.json are plain
+# outputs: `dvc metrics show --json reports/<benchmark>/metrics.json` prints one.
+metrics:
+  - reports/procedural/headline
+  - reports/gpnet/headline
 
 # `dvc plots show` (or `dvc plots diff` across experiments) writes dvc_plots/index.html:
 # a chart per training run and seed (each method's own loss on its own axis, never two
