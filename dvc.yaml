@@ -375,37 +375,47 @@ stages:
 # the `headline` stage), a column per number: both benchmarks in one table of ~100
 # columns.  Each benchmark is named, since the other one's committed report is shown too;
 # a benchmark of your own: add its folder.  `dvc metrics diff` compares these across
-# revisions; metrics.json (with the claims' verdicts) and pretrain_metrics.json are plain
-# outputs: `dvc metrics show --json reports/<benchmark>/metrics.json` prints one.
+# revisions.  metrics.json (with the claims' verdicts) and pretrain_metrics.json are plain
+# outputs, still shown on request: `dvc metrics show reports/<benchmark>/pretrain_metrics.json`
+# (a row of 150 columns), `dvc metrics show --json reports/<benchmark>/metrics.json`.
 metrics:
   - reports/procedural/headline
   - reports/gpnet/headline
 
-# `dvc plots show` (or `dvc plots diff` across experiments) writes dvc_plots/index.html:
-# a chart per training run and seed (each method's own loss on its own axis, never two
-# methods' on one) and one precision-coverage chart of every run. No run is named here: a
-# folder target draws every CSV in it, and precision-coverage colours its lines by the
-# CSV's `run` column, so an added run appears in each. DVC does not interpolate this
-# section: its paths name the default benchmark (another's: the same paths under
-# reports/<benchmark>/). Templates: .dvc/plots/*.json; the page (.dvc/config
+# `dvc plots show` (or `dvc plots diff` across experiments) writes dvc_plots/index.html for
+# the benchmark params.yaml names (DVC resolves ${benchmark} here as in the stages): a
+# chart per training run and seed (each method's own loss on its own axis, never two
+# methods' on one), one precision-coverage chart of every run, and the learning curve
+# (reports/<benchmark>/learning_curve.csv, python -m l2g.learning_curve: simulation success
+# at the top 10 % against training views, a line per run and option set through the mean
+# of its seeds, each seed a dot). No run is named here: a folder target draws every CSV in
+# it, and precision-coverage and the learning curve colour their lines by the CSV's rows,
+# so an added run appears in each. Templates: .dvc/plots/*.json; the page (.dvc/config
 # plots.html_template) carries Vega inline, so it draws offline.
 plots:
-  - reports/procedural/train/l2g:
+  - reports/${benchmark}/train/l2g:
       template: training
       x: epoch
       y: [train_total, val_total, train_cls_accuracy, val_cls_accuracy]
       x_label: epoch
       y_label: L2G total loss
-  - reports/procedural/train/gpnet:
+  - reports/${benchmark}/train/gpnet:
       template: training
       x: epoch
       y: [train_total, val_total, train_grasp_accuracy, val_grasp_accuracy]
       x_label: epoch
       y_label: GPNet total loss
-  - reports/procedural/plots/precision_coverage.csv:
+  - reports/${benchmark}/plots/precision_coverage.csv:
       template: precision_coverage
       title: Precision vs coverage over score thresholds (test objects; original evaluator, interpolated)
       x: coverage_pct
       y: precision_pct
       x_label: coverage (%)
       y_label: 'precision: simulation success (%)'
+  - reports/${benchmark}/learning_curve.csv:
+      template: learning_curve
+      title: 'Simulation success against training views (lines: the mean over seeds; dots: each seed)'
+      x: train_views
+      y: sim_top10
+      x_label: training views seen (log scale)
+      y_label: simulation success, top 10 % of grasps (%)

@@ -1,15 +1,19 @@
 """`dvc plots show` as a reader opens it: the page draws every chart with no network.
 
-The repository's `plots:` section, its templates (.dvc/plots) and its page template
-(.dvc/config `plots.html_template`) are copied into a scratch DVC repository with training
-and precision-coverage CSVs: the repository's own where the pipeline has written them, else
-synthetic ones, and always one run more than that (an added run must appear in every plot
-without naming it).  `dvc plots show` writes the page there; headless Chromium, with every
-host name made unresolvable, renders it.  The test asserts that each chart drew its lines
-(Vega's SVG marks in the rendered DOM, and pixels on the screenshot) with named axes, each
-method's loss on its own chart, and every run in the precision-coverage legend.  A control
-renders DVC's own page (Vega from the CDN) the same way and asserts it stays blank, so the
-check would catch a page that needs the network.
+The repository's `plots:` section (its paths under reports/${benchmark}/, which DVC
+resolves from params.yaml), its templates (.dvc/plots) and its page template (.dvc/config
+`plots.html_template`) are copied into a scratch DVC repository with a params.yaml naming
+the benchmark, and training, precision-coverage and learning-curve CSVs: the repository's
+own where the pipeline has written them, else synthetic ones, and always one run more than
+that (an added run must appear in every plot without naming it).  `dvc plots show` writes
+the page there; headless Chromium, with every host name made unresolvable, renders it.
+The test asserts that each chart drew its lines (Vega's SVG marks in the rendered DOM, and
+pixels on the screenshot) with named axes, each method's loss on its own chart, every run
+in the precision-coverage legend, and every run and option set of the learning curve in
+its legend, worded as learning_curve.png words it.  A control renders DVC's own page (Vega
+from the CDN) the same way and asserts it stays blank, so the check would catch a page that
+needs the network.  Another check resolves the section for each benchmark of params.yaml:
+the plots follow `benchmark:`.
 """
 from __future__ import annotations
 
@@ -40,9 +44,19 @@ pytestmark = pytest.mark.skipif(
     reason="no chromium on PATH: the dvc plots test needs Debian's chromium (scripts/setup.sh installs it as root)")
 
 
-def _plots() -> list[tuple[str, dict]]:
-    section = yaml.safe_load((ROOT / "dvc.yaml").read_text())["plots"]
-    return [next(iter(item.items())) for item in section]
+def _section() -> list[dict]:
+    return yaml.safe_load((ROOT / "dvc.yaml").read_text())["plots"]
+
+
+def _benchmark() -> str:
+    return yaml.safe_load((ROOT / "params.yaml").read_text())["benchmark"]
+
+
+def _plots(benchmark: str | None = None) -> list[tuple[str, dict]]:
+    """(target, properties) of each plot, its path resolved for ``benchmark`` (params.yaml's)."""
+    benchmark = benchmark or _benchmark()
+    return [(target.replace("${benchmark}", benchmark), props)
+            for target, props in (next(iter(item.items())) for item in _section())]
 
 
 def _history(columns: list[str], seed: int) -> pd.DataFrame:
@@ -68,19 +82,49 @@ def _precision_coverage(runs: list[str]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _learning_curve(runs: list[tuple[str, str, str]]) -> pd.DataFrame:
+    """learning_curve.csv rows (as l2g.learning_curve writes them) for (run, name, options):
+    budgets 1, 3 and 10, two seeds each."""
+    rows = []
+    for i, (run, name, options) in enumerate(runs):
+        for budget in (1, 3, 10):
+            for seed in (0, 1):
+                rows.append({"run": run, "name": name, "options": options, "budget": budget, "seed": seed,
+                             "epochs": 12 * budget, "train_views": 1200 * budget,
+                             "sim_top10": 40 + 10 * np.log10(budget) * (i + 1) + 2 * seed,
+                             "sim_top100": 30 + 8 * np.log10(budget) + seed})
+    return pd.DataFrame(rows)
+
+
+def _series(table: pd.DataFrame) -> list[str]:
+    """The learning curve's legend labels: run name and options, as learning_curve.png's."""
+    from l2g.learning_curve import option_label
+    options = table["options"].fillna("")
+    return list(dict.fromkeys(n + (f" ({option_label(o)})" if o else "") for n, o in zip(table["name"], options)))
+
+
 def _scratch_repo(base: Path) -> dict[str, list[str]]:
     """A DVC repository in `base` with the project's plots and data for them; returns, per
-    plot target, the runs it holds (CSV stems of a folder target, `run` names of a file)."""
+    plot target, the runs it holds (CSV stems of a folder target, `run` names of a
+    precision-coverage file, legend labels of the learning curve)."""
     (base / ".dvc").mkdir(parents=True)
     shutil.copy(ROOT / ".dvc" / "config", base / ".dvc" / "config")
     shutil.copytree(ROOT / ".dvc" / "plots", base / ".dvc" / "plots")
-    section = yaml.safe_load((ROOT / "dvc.yaml").read_text())["plots"]
-    (base / "dvc.yaml").write_text(yaml.safe_dump({"plots": section}, sort_keys=False))
+    (base / "dvc.yaml").write_text(yaml.safe_dump({"plots": _section()}, sort_keys=False))
+    (base / "params.yaml").write_text(yaml.safe_dump({"benchmark": _benchmark()}))
     subprocess.run(["git", "init", "-q", str(base)], check=True)
     runs = {}
     for target, props in _plots():
         source, dest = ROOT / target, base / target
-        if target.endswith(".csv"):
+        if props["template"] == "learning_curve":
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            own = pd.read_csv(source) if source.is_file() else _learning_curve(
+                [("l2g_deco", "L2G-DeCo", ""), ("gpnet_pointnet2", "GPNet-PointNet++", "")])
+            added = _learning_curve([(ADDED_RUN, ADDED_RUN, "l2g.init=kaiming,train.lr=0.001")])
+            table = pd.concat([own, added])
+            table.to_csv(dest, index=False)
+            runs[target] = _series(table)
+        elif target.endswith(".csv"):
             dest.parent.mkdir(parents=True, exist_ok=True)
             own = pd.read_csv(source) if source.is_file() else _precision_coverage(["L2G-DeCo", "GPNet-PointNet++"])
             names = list(own["run"].unique())
@@ -170,6 +214,12 @@ def test_dvc_plots_page_draws_every_chart_offline(scratch, tmp_path):
             lines = _lines(chart)
             texts = _texts(chart)
             assert {props["x_label"], props["y_label"]} <= texts, f"{name}: axes not named as in dvc.yaml"
+            if props["template"] == "learning_curve":   # a line per run and option set, each in the legend
+                assert props["title"] in texts
+                assert set(runs[target]) <= texts, f"{name}: legend lacks {set(runs[target]) - texts}"
+                assert len(lines) == len(runs[target]), f"{name}: {len(lines)} lines for {runs[target]}"
+                assert max(d.count("L") for d in lines) >= 2, f"{name}: the added run's three budgets not joined"
+                continue
             if target.endswith(".csv"):     # one line per run, each named in the legend
                 assert len(lines) == len(runs[target]), f"{name}: {len(lines)} lines for {runs[target]}"
                 assert set(runs[target]) <= texts, f"{name}: legend lacks runs {set(runs[target]) - texts}"
@@ -181,6 +231,24 @@ def test_dvc_plots_page_draws_every_chart_offline(scratch, tmp_path):
                 assert len(lines) == len(props["y"]), f"{name}: {len(lines)} lines for {props['y']}"
             assert all(d.count("L") >= 2 for d in lines), f"{name}: a line of fewer than three points"
     assert _drawn(tmp_path / "plots.png") > 0.01, "the screenshot is blank"
+
+
+def test_the_plots_follow_the_benchmark(tmp_path):
+    """DVC resolves the section's ${benchmark} from params.yaml: for each benchmark of
+    params.yaml, every plot is under reports/<benchmark>/, the learning curve among them."""
+    from dvc.dvcfile import load_file
+    from dvc.repo import Repo
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    assert all("${benchmark}" in target for target, _ in (next(iter(i.items())) for i in _section()))
+    for benchmark in params["benchmarks"]:
+        repo = tmp_path / benchmark
+        Repo.init(str(repo), no_scm=True)
+        (repo / "dvc.yaml").write_text(yaml.safe_dump({"plots": _section()}, sort_keys=False))
+        (repo / "params.yaml").write_text(yaml.safe_dump({"benchmark": benchmark}))
+        with Repo(str(repo)) as r:
+            resolved = [next(iter(item)) for item in load_file(r, str(repo / "dvc.yaml")).plots]
+        assert resolved == [t for t, _ in _plots(benchmark)], resolved
+        assert f"reports/{benchmark}/learning_curve.csv" in resolved
 
 
 def test_control_dvc_default_page_needs_the_network_and_stays_blank(scratch, tmp_path):
