@@ -1,7 +1,10 @@
 # The study.  Each stage runs one notebook (papermill) over the src/l2g library; the
-# executed notebooks are rendered to reports/<benchmark>/notebooks/*.html.  Every path is
-# under the benchmark's name (params.yaml `benchmark:`; the layout: src/l2g/study.py),
-# every trained or evaluated file under <run>_seed<k> (one per seed of `seeds:`).
+# executed notebooks are rendered to reports/<benchmark>/notebooks/*.html, which share that
+# folder's style.css (each stage writes the same file, so it is no stage's output) and
+# link a figure the stage wrote under reports/<benchmark>/ instead of embedding it
+# (src/l2g/pipeline.py).  Every path is under the benchmark's name (params.yaml
+# `benchmark:`; the layout: src/l2g/study.py), every trained or evaluated file under
+# <run>_seed<k> (one per seed of `seeds:`).
 stages:
   prepare:
     cmd: python -m l2g.pipeline notebooks/01_data_preparation.ipynb 01_data_preparation --out reports/${benchmark}/notebooks
@@ -52,7 +55,6 @@ stages:
       - models/${benchmark}/deco_pretrained.pt
       - reports/${benchmark}/notebooks/02_deco_pretraining.html:
           cache: false
-    metrics:
       - reports/${benchmark}/pretrain_metrics.json:
           cache: false
 
@@ -352,35 +354,68 @@ stages:
           cache: false
       - reports/${benchmark}/notebooks/08_report.html:
           cache: false
-    metrics:
       - reports/${benchmark}/metrics.json:
           cache: false
 
-# `dvc plots show` (or `dvc plots diff` across experiments) writes dvc_plots/index.html:
-# a chart per training run and seed (each method's own loss on its own axis, never two
-# methods' on one) and one precision-coverage chart of every run. No run is named here: a
-# folder target draws every CSV in it, and precision-coverage colours its lines by the
-# CSV's `run` column, so an added run appears in each. DVC does not interpolate this
-# section: its paths name the default benchmark (another's: the same paths under
-# reports/<benchmark>/). Templates: .dvc/plots/*.json; the page (.dvc/config
+  headline:
+    # What `dvc metrics show` prints (the `metrics:` section below): one file per run,
+    # reports/<benchmark>/headline/<run>.json, with Table 5.1's simulation success and
+    # coverage at the top 10 / 100 % (metrics.json's numbers) and the timed runs' speed-up
+    # over GPNet-PointNet++ (src/l2g/headline.py).  metrics.json keeps the whole set.
+    cmd: python -m l2g.headline reports/${benchmark}
+    deps:
+      - src/l2g/headline.py
+      - reports/${benchmark}/metrics.json
+      - reports/${benchmark}/table_5_3.csv
+    outs:
+      - reports/${benchmark}/headline:
+          cache: false
+
+# `dvc metrics show`: a row per benchmark and run (reports/<benchmark>/headline/<run>.json,
+# the `headline` stage), a column per number: both benchmarks in one table of ~100
+# columns.  Each benchmark is named, since the other one's committed report is shown too;
+# a benchmark of your own: add its folder.  `dvc metrics diff` compares these across
+# revisions.  metrics.json (with the claims' verdicts) and pretrain_metrics.json are plain
+# outputs, still shown on request: `dvc metrics show reports/<benchmark>/pretrain_metrics.json`
+# (a row of 150 columns), `dvc metrics show --json reports/<benchmark>/metrics.json`.
+metrics:
+  - reports/procedural/headline
+  - reports/gpnet/headline
+
+# `dvc plots show` (or `dvc plots diff` across experiments) writes dvc_plots/index.html for
+# the benchmark params.yaml names (DVC resolves ${benchmark} here as in the stages): a
+# chart per training run and seed (each method's own loss on its own axis, never two
+# methods' on one), one precision-coverage chart of every run, and the learning curve
+# (reports/<benchmark>/learning_curve.csv, python -m l2g.learning_curve: simulation success
+# at the top 10 % against training views, a line per run and option set through the mean
+# of its seeds, each seed a dot). No run is named here: a folder target draws every CSV in
+# it, and precision-coverage and the learning curve colour their lines by the CSV's rows,
+# so an added run appears in each. Templates: .dvc/plots/*.json; the page (.dvc/config
 # plots.html_template) carries Vega inline, so it draws offline.
 plots:
-  - reports/procedural/train/l2g:
+  - reports/${benchmark}/train/l2g:
       template: training
       x: epoch
       y: [train_total, val_total, train_cls_accuracy, val_cls_accuracy]
       x_label: epoch
       y_label: L2G total loss
-  - reports/procedural/train/gpnet:
+  - reports/${benchmark}/train/gpnet:
       template: training
       x: epoch
       y: [train_total, val_total, train_grasp_accuracy, val_grasp_accuracy]
       x_label: epoch
       y_label: GPNet total loss
-  - reports/procedural/plots/precision_coverage.csv:
+  - reports/${benchmark}/plots/precision_coverage.csv:
       template: precision_coverage
       title: Precision vs coverage over score thresholds (test objects; original evaluator, interpolated)
       x: coverage_pct
       y: precision_pct
       x_label: coverage (%)
       y_label: 'precision: simulation success (%)'
+  - reports/${benchmark}/learning_curve.csv:
+      template: learning_curve
+      title: 'Simulation success against training views (lines: the mean over seeds; dots: each seed)'
+      x: train_views
+      y: sim_top10
+      x_label: training views seen (log scale)
+      y_label: simulation success, top 10 % of grasps (%)
