@@ -1,4 +1,7 @@
 """params.yaml is validated strictly: typos and missing keys fail, naming the key."""
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -124,6 +127,27 @@ def test_overrides_set_dotted_keys_and_a_typo_in_either_part_fails_naming_it():
         load_params(ROOT / "params.yaml", overrides={"l2gg.init": "kaiming"})
     with pytest.raises(ConfigError, match="l2g.inti"):
         load_params(ROOT / "params.yaml", overrides={"l2g.inti": "kaiming"})
+
+
+@pytest.mark.parametrize("key, typo, message", [
+    ("classifier_fusion", "before_poll", "l2g.classifier_fusion must be one of before_pool, after_pool, got 'before_poll'"),
+    ("init", "kaimig", "l2g.init must be one of kaiming, torch, got 'kaimig'"),
+])
+def test_a_typo_in_an_l2g_choice_fails_on_loading(tmp_path, key, typo, message):
+    path = write(tmp_path, lambda r: r["l2g"].update({key: typo}))
+    with pytest.raises(ConfigError) as err:
+        load_params(path)
+    assert str(err.value) == f"params.yaml: {message}"
+
+
+def test_loading_the_parameters_imports_no_model():
+    """The parameters check their choices themselves (l2g.config holds them): reading
+    params.yaml imports neither a model nor torch."""
+    code = ("import sys; from l2g.config import load_params; load_params('params.yaml'); "
+            "print(sorted(m for m in sys.modules if m == 'torch' or m.startswith('l2g.models')))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
+    assert out.stdout.strip() == "[]"
 
 
 def test_simulation_backend_is_validated(tmp_path):

@@ -331,7 +331,7 @@ def test_params_key_is_validated_and_reaches_the_encoder(tmp_path):
     from l2g.config import DECO_LOCAL_CONVS as CONFIG_CONVS
     from l2g.config import ConfigError, load_params
     from l2g.train import build_model
-    assert CONFIG_CONVS == DECO_LOCAL_CONVS
+    assert CONFIG_CONVS is DECO_LOCAL_CONVS     # one definition, the parameters'
     params = load_params(ROOT / "params.yaml")
     assert params.pretrain.deco_local_conv == "mean_edgeconv"    # the committed results' setting
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())

@@ -65,6 +65,8 @@ import sys
 
 import numpy as np
 
+from l2g import atomic
+
 
 class UsageError(ValueError):
     """Bad command line input (reported as one ``error:`` line, exit status 2)."""
@@ -165,9 +167,9 @@ def _run_simulate(args) -> int:
                                  offset=offset, backend=args.backend, ray_address=args.ray_address)
     except BackendError as exc:
         raise UsageError(str(exc)) from None
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     success = status == Status.SUCCESS
-    np.savez(args.out, status=status, success=success)
+    with atomic.atomic_path(args.out) as tmp, open(tmp, "wb") as f:
+        np.savez(f, status=status, success=success)
     print(f"simulated {len(status)} grasps: {int(success.sum())} successful -> {args.out}")
     return 0
 

@@ -78,6 +78,15 @@ class Train:
     temperature_lr: float   # the sampler temperature's own Adam rate (never halved)
 
 
+#: L2G's options (``l2g.classifier_fusion``, ``l2g.init``; :class:`l2g.models.l2g.L2G`
+#: checks its arguments against the same tuples).  before_pool: the original adds the
+#: grasp embedding to each neighbour feature before the classifier's pooling convolution
+#: and its ReLU; after_pool: to the pooled feature (this study's first builds).  kaiming:
+#: the original's head initialisation; torch: PyTorch's default.
+CLASSIFIER_FUSIONS = ("before_pool", "after_pool")
+INITS = ("kaiming", "torch")
+
+
 @dataclasses.dataclass(frozen=True)
 class L2GParams:
     n_samples: int
@@ -246,7 +255,6 @@ def _set_dotted(raw: dict, key: str, value: Any) -> None:
 
 
 def _check_l2g(p: L2GParams) -> None:
-    from l2g.models.l2g import CLASSIFIER_FUSIONS, INITS
     for key, value, choices in (("classifier_fusion", p.classifier_fusion, CLASSIFIER_FUSIONS),
                                 ("init", p.init, INITS)):
         if value not in choices:
@@ -293,8 +301,9 @@ def run_name(configuration: dict) -> str:
     return name
 
 
-#: DeCo's local convolutions (l2g.models.encoders.DECO_LOCAL_CONVS; kept here so that
-#: reading the parameters does not import torch).
+#: DeCo's local convolutions (``pretrain.deco_local_conv``): GPDNet's (as published) and
+#: the mean-aggregated EdgeConv (:class:`l2g.models.encoders.DeCoEncoder` checks its
+#: ``local_conv`` against the same tuple).
 DECO_LOCAL_CONVS = ("gpdnet", "mean_edgeconv")
 
 

@@ -48,6 +48,7 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
+from l2g import atomic
 from l2g.geometry import protocol_pose, quat_to_matrix, rotation_angle
 from l2g.metrics import match_matrix
 from l2g.sim.protocol import Status
@@ -374,8 +375,8 @@ def plot_diagnostics(errors_by_run: dict, path=None, bins: int = 40):
     fig.suptitle("Predicted grasps against the nearest good annotated grasp (dashed: median)", fontsize=10)
     fig.tight_layout()
     if path is not None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
+        with atomic.atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110)
     return fig
 
 
@@ -427,7 +428,8 @@ def main(argv: list[str] | None = None) -> int:
             errors = grasp_errors(load_predictions(path), data, progress=not args.no_progress, desc=name)
             summary = summarize_errors(errors, name)
             csv = args.out / f"{stem}.csv"
-            summary.to_csv(csv, index=False, float_format="%.5g")
+            with atomic.atomic_path(csv) as tmp:
+                summary.to_csv(tmp, index=False, float_format="%.5g")
             errors_by_run[name] = errors
             print(f"{summary_line(name, summary)} -> {csv}")
         png = args.out / "diagnostics.png"

@@ -35,7 +35,7 @@ import pandas as pd
 import torch
 from tqdm.auto import tqdm
 
-from l2g import metrics
+from l2g import atomic, metrics
 from l2g.data.layout import GPNetData
 from l2g.data.views import sample_points
 
@@ -222,8 +222,8 @@ def save_records(records: list[dict], path: str | Path) -> None:
     out["shapes"] = np.concatenate([[r["shape"]] * n for r, n in zip(records, counts)]).astype(str)
     out["views"] = np.concatenate([[r["view"]] * n for r, n in zip(records, counts)]).astype(np.int32)
     out["seconds"] = np.array([r["seconds"] for r in records])
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, **out)
+    with atomic.atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, **out)
 
 
 def simulated_predictions(model, gpnet: bool, data: GPNetData, shapes: list[str], views: int, n_points: int,
@@ -263,10 +263,9 @@ def evaluate_run(params, run: str, split: str, study, progress: bool = True):
                                                 e.workers, progress, simulation=params.simulation)
     per_view, precision = score_records(records, data)
     csv = lambda kind=None: study.evaluation_csv(run, params.seed, split, kind)  # noqa: E731
-    study.eval_dir.mkdir(parents=True, exist_ok=True)
-    per_view.to_csv(csv(), index=False, float_format="%.5g")
+    _write_csv(per_view, csv())
     if split == "test":
-        precision.to_csv(csv("precision"), index=False, float_format="%.5g")
+        _write_csv(precision, csv("precision"))
         rows = protocol_rows(records, data, "headline") + protocol_rows(records, data, "symmetric_rotation", True)
         if gpnet:
             rows += protocol_rows(without_nms(before_nms, records, object_dir, e.workers, progress,
@@ -275,9 +274,14 @@ def evaluate_run(params, run: str, split: str, study, progress: bool = True):
         else:
             rows += protocol_rows(with_nms(records), data, "with_gpnet_nms")
             rows += protocol_rows(records, data, "midpoint_vs_pose", pred_offset=0.0)
-        pd.DataFrame(rows).to_csv(csv("protocols"), index=False, float_format="%.5g")
+        _write_csv(pd.DataFrame(rows), csv("protocols"))
     save_records(records, study.predictions(run, params.seed, split))
     return metrics.summarize(per_view), per_view, precision
+
+
+def _write_csv(frame: pd.DataFrame, path: Path) -> None:
+    with atomic.atomic_path(path) as tmp:
+        frame.to_csv(tmp, index=False, float_format="%.5g")
 
 
 def summary_line(run: str, split: str, per_view: pd.DataFrame, precision: pd.DataFrame) -> str:

@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from l2g import atomic
+
 REPO = Path(__file__).resolve().parents[2]
 #: The default run's L2G-DeCo checkpoint as `dvc repro` trains it (`train_l2g@l2g_deco-0`; not in git).
 TRAINED_MODEL = REPO / "models" / "procedural" / "l2g_deco_seed0.pt"
@@ -179,8 +181,8 @@ def predict_cloud(points: np.ndarray, model_path: str | Path | None = None, top_
 
 def save_grasps(grasps: dict, path: str | Path) -> None:
     keys = ("centers", "quaternions", "widths", "contacts", "scores")
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    np.savez(path, **{k: np.asarray(grasps[k]) for k in keys})
+    with atomic.atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, **{k: np.asarray(grasps[k]) for k in keys})
 
 
 def write_view(points: np.ndarray, grasps: dict, name: str, path: str | Path, title: str | None = None) -> Path:

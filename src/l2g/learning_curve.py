@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from l2g import metrics
+from l2g import atomic, metrics
 from l2g.config import ConfigError, Params, load_params, run_name
 from l2g.study import Study
 
@@ -226,8 +226,8 @@ def run_point(params_file: str | Path, benchmark: str, run: str, budget: int, op
         _, history = run_configuration(params, run, study.data_root, encoder, model_path, progress=progress)
         print(f"trained in {time.perf_counter() - t0:.0f} s", flush=True)
     if not csv.is_file():
-        csv.parent.mkdir(parents=True, exist_ok=True)
-        history.to_csv(csv, index=False, float_format="%.5g")
+        with atomic.atomic_path(csv) as tmp:
+            history.to_csv(tmp, index=False, float_format="%.5g")
     # The evaluation writes its .npz last: without it, it did not finish.
     if not study.predictions(run, seed, "test").is_file():
         print(f"evaluating {run} x{budget} on the test split", flush=True)
@@ -244,8 +244,8 @@ def update_table(path: Path, rows: list[dict]) -> pd.DataFrame:
     else:
         merged = new
     merged = merged.sort_values(KEY).reset_index(drop=True)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    merged.to_csv(path, index=False, float_format="%.5g")
+    with atomic.atomic_path(path) as tmp:
+        merged.to_csv(tmp, index=False, float_format="%.5g")
     return merged
 
 
@@ -343,7 +343,8 @@ def main(argv=None) -> int:
         return 2
     reports = Study(benchmark).reports
     fig = plot_curve(table, thesis_values(reports / "table_5_1.csv"))
-    fig.savefig(reports / "learning_curve.png", dpi=120)   # beside its CSV, outside the report's outputs
+    with atomic.atomic_path(reports / "learning_curve.png") as tmp:   # beside its CSV, outside the report's outputs
+        fig.savefig(tmp, dpi=120)
     cols = ["name", "options", "budget", "train_views", "train_minutes", "sim_top10", "sim_top100",
             "rule_top10", "cov_top100"]
     print(table[cols].to_string(index=False))

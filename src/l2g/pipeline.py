@@ -23,6 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from l2g import atomic
+
 OUT_DIR = Path("reports/notebooks")
 SUMMARY_PREFIX = "summary:"
 
@@ -132,7 +134,7 @@ def run_notebook(notebook: str | Path, name: str, parameters: dict | None = None
             exporter.register_preprocessor(nbconvert.preprocessors.TagRemovePreprocessor(
                 remove_input_tags={"hide-input"}, enabled=True), enabled=True)
             html, _ = exporter.from_notebook_node(nbformat.read(executed, as_version=4))
-            (out_dir / f"{name}.html").write_text(html)
+            atomic.write_text(out_dir / f"{name}.html", html)
     return executed
 
 

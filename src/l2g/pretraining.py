@@ -30,6 +30,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from l2g import atomic
 from l2g.config import Pretrain
 from l2g.data.layout import GPNetData
 from l2g.data.views import NORMALIZER, sample_points
@@ -150,6 +151,5 @@ def write_pretrain_metrics(result: dict, seconds: float, path: str | Path) -> di
                "probe_balanced_accuracy_pretrained": float(result["probe_pretrained"]),
                "probe_balanced_accuracy_random": float(result["probe_random"]),
                "seconds": round(seconds, 1)}
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps(metrics, indent=2) + "\n")
+    atomic.write_text(path, json.dumps(metrics, indent=2) + "\n")
     return metrics

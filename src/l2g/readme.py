@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from l2g import atomic
 from l2g import claims as C
 from l2g.report import pct, verdicts_markdown, markdown_table
 
@@ -127,9 +128,9 @@ def update(readme: str | Path = "README.md", reports: str | Path = "reports", ch
     current = new == text and index.is_file() and index.read_text() == new_index
     if not check:
         if new != text:
-            readme.write_text(new)
+            atomic.write_text(readme, new)
         if not index.is_file() or index.read_text() != new_index:
-            index.write_text(new_index)
+            atomic.write_text(index, new_index)
     return current
 
 

@@ -39,12 +39,12 @@ import argparse
 import io
 import os
 import sys
-import tempfile
 import zipfile
 from pathlib import Path
 
 import torch
 
+from l2g import atomic
 from l2g.models import checkpoint as ckpt
 
 #: ``extra`` entries a release leaves out: the training curves and any resume state.
@@ -97,19 +97,7 @@ def release_bytes(src: str | os.PathLike, half: bool = False) -> bytes:
 def release_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, half: bool = False) -> Path:
     """Write the release of checkpoint ``src`` to ``dst`` (atomically); returns ``dst``."""
     data = release_bytes(src, half)
-    dst = Path(dst)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=dst.name + ".", suffix=".tmp", dir=dst.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, dst)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-    return dst
+    return atomic.write_bytes(dst, data)
 
 
 def _same_tensor(a: torch.Tensor, b: torch.Tensor) -> bool:

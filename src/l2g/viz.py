@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from l2g import atomic
 from l2g.geometry import quat_to_matrix
 
 FINGER_LENGTH = 0.048      # m, along the gripper z axis
@@ -205,10 +206,7 @@ def write_meshcat_html(items: list[dict], path: str | Path, title: str | None = 
         banner = ('<div style="position:absolute;top:8px;left:12px;z-index:10;font:16px sans-serif;'
                   f'background:rgba(255,255,255,0.8);padding:4px 8px">{html_lib.escape(title)}</div>')
         page = page.replace("<body>", "<body>" + banner, 1)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(page)
-    return path
+    return atomic.write_text(path, page)
 
 
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
@@ -234,18 +232,17 @@ def screenshot(page: str | Path, png: str | Path, size: tuple[int, int] = FIGURE
     if browser is None:
         raise FileNotFoundError("chromium is not installed (as root: apt-get install -y chromium)")
     png = Path(png).resolve()
-    png.parent.mkdir(parents=True, exist_ok=True)
-    png.unlink(missing_ok=True)
-    with tempfile.TemporaryDirectory(prefix="l2g-chromium-") as profile:
+    with atomic.atomic_path(png) as tmp, tempfile.TemporaryDirectory(prefix="l2g-chromium-") as profile:
+        tmp.unlink()      # Chromium writes the temporary itself: it should not find one there
         cmd = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
                "--enable-unsafe-swiftshader", "--disable-background-networking", "--disable-component-update",
                "--disable-sync", "--disable-quic", "--no-first-run", f"--user-data-dir={profile}",
                f"--window-size={size[0]},{size[1]}", "--hide-scrollbars", "--virtual-time-budget=5000",
-               f"--screenshot={png}", Path(page).resolve().as_uri()]
+               f"--screenshot={tmp}", Path(page).resolve().as_uri()]
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-    if not png.is_file():
-        tail = (r.stderr.strip().splitlines() or ["no output"])[-1]
-        raise RuntimeError(f"chromium wrote no screenshot of {page} (exit {r.returncode}): {tail}")
+        if not tmp.is_file():
+            tail = (r.stderr.strip().splitlines() or ["no output"])[-1]
+            raise RuntimeError(f"chromium wrote no screenshot of {page} (exit {r.returncode}): {tail}")
     return png
 
 
@@ -274,7 +271,8 @@ def matplotlib_preview(items: list[dict], png: str | Path, title: str) -> Path:
                     widths=it.get("widths"), colors=it.get("colors"), title=it.get("label", it["name"]))
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(png, dpi=90)
+    with atomic.atomic_path(png) as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
     return Path(png)
 

@@ -49,19 +49,21 @@ cosines.
 
 Writes are deterministic: ``np.save`` of fixed dtypes, EXR files with ZIP
 compression and no time-stamp attribute, csv/json text with ``\\n`` line ends;
-every file is written to a temporary name and renamed into place.
+every file is written to a temporary name and renamed into place
+(:mod:`l2g.atomic`).
 """
 from __future__ import annotations
 
 import json
-import os
 import re
 from pathlib import Path
 
 import numpy as np
 
+from l2g import atomic
 from l2g.data import views
 from l2g.geometry import grasp_to_contacts, quat_to_matrix
+from l2g.objects.splits import SPLIT_FILES, read_split
 
 #: ``CameraInfo.npy`` row: GPNet's fields, camera-to-world pose, OpenGL camera.
 CAMERA_INFO_DTYPE = np.dtype([
@@ -73,11 +75,8 @@ CAMERA_INFO_DTYPE = np.dtype([
 ])
 #: GPNet's protocol: released centres = contact midpoint + this many metres along gripper +z.
 GPNET_CENTER_OFFSET = 0.015
-#: Shapes GPNet's own loader skips (listed in its train_set.csv, broken annotations).
-EXCLUDED_SHAPES = ("4eefe941048189bdb8046e84ebdc62d2",)
 MARKER = "l2g_layout.json"
 LAYOUT_VERSION = 2   # 2: candidate/ centres are protocol poses (+15 mm), as GPNet's
-SPLIT_FILES = {"train": "train_set.csv", "test": "test_set.csv", "shift": "shift_set.csv"}
 CANDIDATE_KEYS = ("c", "q", "d", "contact", "cos")
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
@@ -115,29 +114,14 @@ def _check_name(shape: str) -> str:
 
 
 # --------------------------------------------------------------------------- low-level io
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
+# Every file goes through l2g.atomic: written beside its target, then renamed into place.
 def _save_npy(path: Path, array: np.ndarray) -> None:
-    def write(tmp):
-        with open(tmp, "wb") as f:
-            np.save(f, array, allow_pickle=False)
-    _atomic_write(path, write)
+    with atomic.atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.save(f, array, allow_pickle=False)
 
 
 def _save_text(path: Path, text: str) -> None:
-    def write(tmp):
-        with open(tmp, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-    _atomic_write(path, write)
+    atomic.write_text(path, text)
 
 
 def _load_npy(path: Path, what: str) -> np.ndarray:
@@ -158,11 +142,8 @@ def write_exr(path, depth: np.ndarray) -> None:
     if depth.ndim != 2:
         raise ValueError(f"depth must be (H, W), got {depth.shape}")
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-
-    def write(tmp):
-        with OpenEXR.File(header, {"R": depth, "G": depth, "B": depth}) as f:
-            f.write(str(tmp))
-    _atomic_write(Path(path), write)
+    with atomic.atomic_path(path) as tmp, OpenEXR.File(header, {"R": depth, "G": depth, "B": depth}) as f:
+        f.write(str(tmp))
 
 
 def read_exr(path) -> np.ndarray:
@@ -330,19 +311,6 @@ def write_splits(root, train, test, shift=()) -> None:
 
 
 # --------------------------------------------------------------------------- reader
-def read_split(path) -> list[str]:
-    """Shape names of a split file (GPNet: one per line, extension dropped)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"missing split file: {path}")
-    names = []
-    for line in path.read_text(encoding="utf-8").splitlines():
-        name = line.strip().split(",")[0].strip().split(".")[0]
-        if name and name not in EXCLUDED_SHAPES:
-            names.append(name)
-    return names
-
-
 class GPNetData:
     """Read access to a GPNet-layout root (ours, GPNet's or L2G's release).
 

@@ -29,6 +29,7 @@ import pandas as pd
 import trimesh
 from tqdm.auto import tqdm
 
+from l2g import atomic
 from l2g.config import Prepare, Simulation
 from l2g.data.annotation import annotate
 from l2g.data.layout import MARKER, GPNetData, write_annotations, write_splits, write_view_images
@@ -152,22 +153,15 @@ class _Progress:
         return done["row"]
 
     def put(self, name: str, fingerprint: str, result: dict) -> None:
+        """Store an object's files (one folder, renamed into place whole), then its marker
+        (one file, :func:`l2g.atomic.write_text`): a marker always follows its files."""
         self.dir.mkdir(parents=True, exist_ok=True)
         marker, final = self.dir / f"{name}.json", self.dir / name
-        tmp = self.dir / f".{name}.{os.getpid()}.tmp"
-        shutil.rmtree(tmp, ignore_errors=True)
-        for rel, data in result["files"].items():
-            path = tmp / rel
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_bytes(data)
         marker.unlink(missing_ok=True)
-        shutil.rmtree(final, ignore_errors=True)
-        os.rename(tmp, final)
+        _write_folder(final, result["files"])
         text = json.dumps({"fingerprint": fingerprint, "row": result["row"],
                            "files": {rel: _sha256(data) for rel, data in result["files"].items()}})
-        marker_tmp = marker.with_name(f".{marker.name}.{os.getpid()}.tmp")
-        marker_tmp.write_text(text, encoding="utf-8")
-        os.replace(marker_tmp, marker)
+        atomic.write_text(marker, text)
 
     def place(self, name: str, root: Path) -> None:
         """Put an object's files into the benchmark: hard links (no second copy; the
@@ -177,22 +171,42 @@ class _Progress:
             shutil.rmtree(images)
         src_dir = self.dir / name
         for src in sorted(src_dir.rglob("*")):
-            if not src.is_file():
-                continue
-            dest = root / src.relative_to(src_dir)
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            if dest.is_file() and os.path.samefile(src, dest):
-                continue          # placed by an interrupted run already (a rename onto it would do nothing)
-            tmp = dest.with_name(f".{dest.name}.{os.getpid()}.tmp")
-            tmp.unlink(missing_ok=True)
-            try:
-                os.link(src, tmp)
-            except OSError:
-                shutil.copyfile(src, tmp)
-            os.replace(tmp, dest)
+            if src.is_file():
+                _link_into_place(src, root / src.relative_to(src_dir))
 
     def remove(self) -> None:
         shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def _write_folder(final: Path, files: dict[str, bytes]) -> None:
+    """Folder placement by a directory rename: ``files`` (path relative to the folder ->
+    bytes) are written into a temporary folder beside ``final``, which one ``os.rename``
+    then puts in place of it (a folder is renamed whole, not file by file)."""
+    tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    for rel, data in files.items():
+        path = tmp / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(data)      # inside the temporary folder, which nobody reads
+    shutil.rmtree(final, ignore_errors=True)
+    os.rename(tmp, final)
+
+
+def _link_into_place(src: Path, dest: Path) -> None:
+    """Hard-link placement: ``dest`` becomes a hard link to ``src`` (a copy where the file
+    system has none), made at a temporary name beside it and put in place by one
+    ``os.replace``.  Not :func:`l2g.atomic.atomic_path`, which creates the temporary file
+    itself: a link has to be made at a name that does not exist."""
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    if dest.is_file() and os.path.samefile(src, dest):
+        return          # placed by an interrupted run already (a rename onto it would do nothing)
+    tmp = dest.with_name(f".{dest.name}.{os.getpid()}.tmp")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(src, tmp)
+    except OSError:
+        shutil.copyfile(src, tmp)
+    os.replace(tmp, dest)
 
 
 def _sha256(data: bytes) -> str:
@@ -281,7 +295,8 @@ def write_pretraining_shapes(path: str | Path, root: str | Path, n_extra: int, s
     # Rejection leaves fewer than PRETRAIN_POINTS points on some shapes: pad by resampling.
     fixed = [c[rng.choice(len(c), PRETRAIN_POINTS, replace=len(c) < PRETRAIN_POINTS)] for c in clouds]
     out = {"points": np.stack(fixed).astype(np.float32), "sources": np.array(sources)}
-    np.savez_compressed(path, **out)
+    with atomic.atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, **out)
     return out
 
 

@@ -1,19 +1,20 @@
 """Checkpoint files of every model (L2G, GPNet), written and read in one place.
 
 A checkpoint is ``{"kind", "version", "config", "state_dict", "extra"}`` saved with
-``torch.save`` (atomically: a temporary file in the same folder, then a rename) and read
+``torch.save`` (atomically, :mod:`l2g.atomic`: a temporary file in the same folder, then a rename) and read
 back with ``torch.load(weights_only=True)``: ``extra`` must hold plain Python values,
 numpy-free containers and tensors.  The model class is rebuilt from ``config``.
 """
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Callable
 
 import torch
 from torch import nn
+
+from l2g import atomic
 
 VERSION = 1
 
@@ -48,19 +49,11 @@ def flush_tiny_(model: nn.Module, below: float = TINY_WEIGHT) -> nn.Module:
 def save(model: nn.Module, path: str | os.PathLike, kind: str, extra: dict | None = None) -> Path:
     """Write ``model`` (its ``config`` and weights) and ``extra`` to ``path`` atomically."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {"kind": kind, "version": VERSION, "config": dict(model.config),
                "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
                "extra": dict(extra or {})}
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic.atomic_path(path) as tmp:
         torch.save(payload, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
     return path
 
 

@@ -69,6 +69,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from l2g.config import DECO_LOCAL_CONVS
+
 from . import ops
 
 __all__ = [
@@ -462,8 +464,8 @@ class _GPDConv(nn.Module):
         return (F.linear(h, self.self_weight) + messages) / (k + 1) + self.bias
 
 
-#: DeCo's local convolutions: GPDNet's (as published) and the mean-aggregated EdgeConv.
-DECO_LOCAL_CONVS = ("gpdnet", "mean_edgeconv")
+#: DeCo's local convolutions: GPDNet's (as published) and the mean-aggregated EdgeConv
+#: (defined with the parameters, ``l2g.config.DECO_LOCAL_CONVS``).
 
 
 class DeCoEncoder(PointEncoder):

@@ -59,6 +59,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from l2g import geometry
+from l2g.config import CLASSIFIER_FUSIONS, INITS
 from l2g.data.views import CONTACT_TOLERANCE, NORMALIZER
 from l2g.models import checkpoint
 
@@ -288,12 +289,9 @@ def match_targets(c1: torch.Tensor, pos_contacts: torch.Tensor,
 
 
 # --------------------------------------------------------------------------- model
-# before_pool: the original adds the grasp embedding to each neighbour feature before
-# the classifier's pooling convolution and its ReLU; after_pool: to the pooled feature
-# (this study's first builds).  kaiming: the original's head initialisation; torch:
-# PyTorch's default.  Checkpoints without these keys were built as after_pool / torch.
-CLASSIFIER_FUSIONS = ("before_pool", "after_pool")
-INITS = ("kaiming", "torch")
+# classifier_fusion and init take the values of l2g.config.CLASSIFIER_FUSIONS / INITS
+# (the parameters' choices, defined there once).  Checkpoints without these keys were
+# built as after_pool / torch.
 LEGACY_CONFIG = {"classifier_fusion": "after_pool", "init": "torch"}
 
 

@@ -59,9 +59,12 @@ import numpy as np
 import pandas as pd
 import trimesh
 
+from l2g import atomic
+
 from .loader import (ObjectLoadError, load_collision_parts, load_object, load_object_folder, object_mass,
                      urdf_meshes)
 from .procedural import CATEGORIES, make_object, rest_on_table
+from .splits import SPLIT_FILES, read_split
 
 SPLIT_CODES = {"train": 0, "test": 1, "shift": 2, "pretrain": 3}
 MAX_FACES = 3000
@@ -301,13 +304,12 @@ def gpnet_objects(root, n_train: int, n_test: int) -> list[ObjectSpec]:
     convex parts as given; category :func:`category_from_name` (box, cylinder,
     shapenetsem).  A split with fewer shapes gives them all; a missing folder, file or
     split, or no shape at all, raises :class:`ObjectLoadError` (one line, the path)."""
-    from l2g.data.layout import read_split
     root = pathlib.Path(root)
     if not root.is_dir():
         raise ObjectLoadError(f"prepare.objects: {root}: no such folder (expected 'procedural' "
                               f"or {GPNET_EXPECTED})")
     for split in ("train", "test"):
-        csv = root / f"{split}_set.csv"
+        csv = root / SPLIT_FILES[split]
         if not csv.is_file():
             raise ObjectLoadError(f"prepare.objects: {csv}: no such split file (expected one shape "
                                   f"name per line, as in {GPNET_EXPECTED})")
@@ -315,7 +317,7 @@ def gpnet_objects(root, n_train: int, n_test: int) -> list[ObjectSpec]:
         raise ObjectLoadError(f"prepare.objects: {root}: no urdf/ folder (expected {GPNET_EXPECTED})")
     specs = []
     for split, n in (("train", n_train), ("test", n_test)):
-        csv = root / f"{split}_set.csv"
+        csv = root / SPLIT_FILES[split]
         names = read_split(csv)
         if n and not names:
             raise ObjectLoadError(f"prepare.objects: {csv}: lists no shape (expected one shape name per line)")
@@ -607,16 +609,17 @@ def write_objects(specs, out_dir, density: float | None = None, decompose: bool 
         mass = 2.0 * volume if density is None else float(density) * volume
         if spec.mass is not None and density is None:
             mass = float(spec.mass)
-        (out / f"{spec.name}.obj").write_text(_obj_text(spec.mesh))
+        atomic.write_text(out / f"{spec.name}.obj", _obj_text(spec.mesh))
         if spec.parts is not None:
             write_parts(spec.parts, out / f"{spec.name}_vhacd.obj")
         elif decompose:
             write_parts(vhacd(spec.mesh), out / f"{spec.name}_vhacd.obj")
-        (out / f"{spec.name}.urdf").write_text(_urdf_text(spec.name, mass, spec.mesh.center_mass))
+        atomic.write_text(out / f"{spec.name}.urdf", _urdf_text(spec.name, mass, spec.mesh.center_mass))
         ex, ey, ez = spec.mesh.extents
         rows.append(dict(name=spec.name, category=spec.category, split=spec.split, source=spec.source,
                          extent_x=ex, extent_y=ey, extent_z=ez, volume=volume, mass=mass))
     columns = ["name", "category", "split", "source", "extent_x", "extent_y", "extent_z", "volume", "mass"]
     table = pd.DataFrame(rows, columns=columns)
-    table.to_csv(out / "objects.csv", index=False)
+    with atomic.atomic_path(out / "objects.csv") as tmp:
+        table.to_csv(tmp, index=False)
     return table

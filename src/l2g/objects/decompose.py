@@ -16,6 +16,8 @@ import tempfile
 import numpy as np
 import trimesh
 
+from l2g import atomic
+
 #: V-HACD settings: pybullet's defaults but a 50k-voxel grid (as fine as GPNet's parts
 #: on our 5-15 cm objects, 2-4x faster than 100k) and at most 32 vertices per hull.
 VHACD_PARAMS = dict(resolution=50000, concavity=0.0025, maxNumVerticesPerCH=32,
@@ -41,7 +43,7 @@ def parts_obj_text(parts) -> str:
 
 def write_parts(parts, path) -> None:
     """Write convex parts (each (k, 3) vertices) as an OBJ with ``o`` groups."""
-    pathlib.Path(path).write_text(parts_obj_text(parts), encoding="utf-8")
+    atomic.write_text(path, parts_obj_text(parts))
 
 
 class _Silenced:

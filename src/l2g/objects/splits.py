@@ -1,4 +1,11 @@
-"""GPNet's train / test split for a GPNet-simulator ``gpnet_data/`` folder.
+"""Split files: their names and reader, and GPNet's train / test split for a
+GPNet-simulator ``gpnet_data/`` folder.
+
+A split file (``train_set.csv``, ``test_set.csv``, our ``shift_set.csv``) lists one shape
+name per line, no header (GPNet's format; docs/data.md).  :func:`read_split` reads one
+wherever it lies: in GPNet-simulator's folder (:func:`l2g.objects.catalog.gpnet_objects`)
+or in a benchmark's root (:class:`l2g.data.layout.GPNetData`, whose writer is
+:func:`l2g.data.layout.write_splits`).
 
 GPNet-simulator ships its objects (``urdf/``, ``processed/``) but no split files; the
 ``gpnet`` benchmark reads ``train_set.csv`` and ``test_set.csv`` (one shape name per
@@ -13,7 +20,26 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from l2g import atomic
+
 TEST_SHAPES_FILE = Path(__file__).with_name("gpnet_test_shapes.txt")
+#: Each split's file name.
+SPLIT_FILES = {"train": "train_set.csv", "test": "test_set.csv", "shift": "shift_set.csv"}
+#: Shapes GPNet's own loader skips (listed in its train_set.csv, broken annotations).
+EXCLUDED_SHAPES = ("4eefe941048189bdb8046e84ebdc62d2",)
+
+
+def read_split(path) -> list[str]:
+    """Shape names of a split file (GPNet: one per line, extension dropped)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"missing split file: {path}")
+    names = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        name = line.strip().split(",")[0].strip().split(".")[0]
+        if name and name not in EXCLUDED_SHAPES:
+            names.append(name)
+    return names
 
 
 def gpnet_test_shapes() -> list[str]:
@@ -35,10 +61,10 @@ def write_gpnet_splits(folder: str | Path, overwrite: bool = False) -> tuple[int
         raise ValueError(f"{urdf}: {len(missing)} of GPNet's {len(test)} test objects have no URDF "
                          f"(first: {missing[0]}); is this GPNet-simulator's gpnet_data/?")
     train = [s for s in shapes if s not in set(test)]
-    for name, names in (("train_set.csv", train), ("test_set.csv", test)):
-        path = folder / name
+    for split in ("train", "test"):
+        path = folder / SPLIT_FILES[split]
         if path.is_file() and not overwrite:
             raise ValueError(f"{path}: exists; pass --overwrite to replace it")
-    for name, names in (("train_set.csv", train), ("test_set.csv", test)):
-        (folder / name).write_text("\n".join(names) + "\n")
+    for split, names in (("train", train), ("test", test)):
+        atomic.write_text(folder / SPLIT_FILES[split], "\n".join(names) + "\n")
     return len(train), len(test)
