@@ -273,6 +273,15 @@ def test_old_encoder_checkpoint_without_the_key_loads_as_mean_edgeconv(tmp_path)
     assert gpd.config["local_conv"] == "gpdnet"
 
 
+def _without_local_conv(path, out):
+    """The checkpoint at ``path`` as it was written before ``local_conv`` existed (its
+    encoder settings without it), saved to ``out``; returns ``out``."""
+    payload = torch.load(path, weights_only=True)
+    del payload["config"]["encoder_kwargs"]["local_conv"]
+    torch.save(payload, out)
+    return out
+
+
 def test_old_l2g_checkpoints_load_as_mean_edgeconv(tmp_path):
     from l2g.models.l2g import L2G, load_checkpoint, save_checkpoint
     small = dict(n_samples=8, neighbourhood=8)
@@ -280,10 +289,7 @@ def test_old_l2g_checkpoints_load_as_mean_edgeconv(tmp_path):
     old = L2G(encoder="deco", encoder_kwargs=dict(width=0.25, dynamic_graph=False,
                                                    local_conv="mean_edgeconv"), **small)
     path = save_checkpoint(old, tmp_path / "l2g.pt")
-    payload = torch.load(path, weights_only=True)
-    del payload["config"]["encoder_kwargs"]["local_conv"]
-    torch.save(payload, tmp_path / "old.pt")
-    loaded, _ = load_checkpoint(tmp_path / "old.pt")
+    loaded, _ = load_checkpoint(_without_local_conv(path, tmp_path / "old.pt"))
     assert loaded.encoder.config["local_conv"] == "mean_edgeconv"
     assert loaded.config["encoder_kwargs"]["local_conv"] == "mean_edgeconv"
     for a, b in zip(old.state_dict().values(), loaded.state_dict().values()):
@@ -309,10 +315,7 @@ def test_new_checkpoints_record_the_local_conv_and_reload_it(tmp_path):
     assert isinstance(loaded.encoder.local_blocks[0][0], _GPDConv) and loaded.config == model.config
     gp = GPNet(encoder="deco", encoder_kwargs={"width": 0.25, "local_conv": "mean_edgeconv"})
     path = save_gpnet(gp, tmp_path / "gpnet.pt")
-    payload = torch.load(path, weights_only=True)
-    del payload["config"]["encoder_kwargs"]["local_conv"]
-    torch.save(payload, tmp_path / "old_gpnet.pt")
-    back, _ = load_gpnet(tmp_path / "old_gpnet.pt")
+    back, _ = load_gpnet(_without_local_conv(path, tmp_path / "old_gpnet.pt"))
     assert back.encoder.config["local_conv"] == "mean_edgeconv"
     assert load_gpnet(path)[0].encoder.config["local_conv"] == "mean_edgeconv"
 

@@ -82,27 +82,41 @@ def _model():
     return L2G(encoder="pointnet", n_samples=16, neighbourhood=8)
 
 
+class _Stop(Exception):
+    """An interruption (as a killed process would stop the run)."""
+
+
+def _stop_after_two(history):
+    if len(history) == 2:
+        raise _Stop
+
+
+def _interrupt(build, method, ds, checkpoint, **kw):
+    """Start a 3-epoch run of a fresh ``build()`` and stop it after its second epoch: its
+    resume file stays, and there is no checkpoint yet."""
+    with pytest.raises(_Stop):
+        train(build(), method, ds, None, epochs=3, checkpoint=checkpoint, on_epoch=_stop_after_two, **kw)
+    assert checkpoint.with_name(checkpoint.name + ".resume").is_file() and not checkpoint.exists()
+
+
+def _straight_and_resumed(build, method, ds, tmp_path, **kw):
+    """The histories of a 3-epoch run (``a.pt``) and of the same run interrupted after its
+    second epoch and resumed (``b.pt``, whose resume file is then gone)."""
+    straight = train(build(), method, ds, None, epochs=3, checkpoint=tmp_path / "a.pt", **kw)
+    _interrupt(build, method, ds, tmp_path / "b.pt", **kw)
+    resumed = train(build(), method, ds, None, epochs=3, checkpoint=tmp_path / "b.pt", **kw)
+    assert (tmp_path / "b.pt").is_file() and not (tmp_path / "b.pt.resume").exists()
+    return straight, resumed
+
+
 def test_training_resumes_and_refuses_a_changed_run(tiny_data, tmp_path):
     ds = ViewDataset(tiny_data, tiny_data.train_shapes, n_points=128, cls_grasps=32, progress=False)
     kw = dict(views_per_epoch=3, lr=1e-3, weight_decay=0.0, lr_halve_every=2, seed=0, progress=False)
-    straight = train(_model(), "l2g", ds, None, epochs=3, checkpoint=tmp_path / "a.pt", **kw)
-
-    class Stop(Exception):
-        pass
-
-    def stop_after_two(history):
-        if len(history) == 2:
-            raise Stop
-    with pytest.raises(Stop):
-        train(_model(), "l2g", ds, None, epochs=3, checkpoint=tmp_path / "b.pt", on_epoch=stop_after_two, **kw)
-    assert (tmp_path / "b.pt.resume").is_file() and not (tmp_path / "b.pt").exists()
-    resumed = train(_model(), "l2g", ds, None, epochs=3, checkpoint=tmp_path / "b.pt", **kw)
-    assert (tmp_path / "b.pt").is_file() and not (tmp_path / "b.pt.resume").exists()
+    straight, resumed = _straight_and_resumed(_model, "l2g", ds, tmp_path, **kw)
     assert np.allclose(straight["train_total"], resumed["train_total"], rtol=1e-5)
 
     # A resume file of a run with other settings is discarded, not continued.
-    with pytest.raises(Stop):
-        train(_model(), "l2g", ds, None, epochs=3, checkpoint=tmp_path / "c.pt", on_epoch=stop_after_two, **kw)
+    _interrupt(_model, "l2g", ds, tmp_path / "c.pt", **kw)
     changed = dict(kw, lr=5e-4)
     history = train(_model(), "l2g", ds, None, epochs=3, checkpoint=tmp_path / "c.pt", **changed)
     assert list(history["epoch"]) == [1, 2, 3]
@@ -129,18 +143,7 @@ def test_gpnet_resume_equals_an_uninterrupted_run(tiny_data, tmp_path, monkeypat
     """GPNet draws its targets from its own generator: the resume state carries it."""
     ds = ViewDataset(tiny_data, tiny_data.train_shapes, n_points=128, cls_grasps=32, progress=False)
     kw = dict(views_per_epoch=2, lr=1e-3, weight_decay=0.0, lr_halve_every=2, seed=0, progress=False)
-    straight = train(_gpnet(), "gpnet", ds, None, epochs=3, checkpoint=tmp_path / "a.pt", **kw)
-
-    class Stop(Exception):
-        pass
-
-    def stop_after_two(history):
-        if len(history) == 2:
-            raise Stop
-    with pytest.raises(Stop):
-        train(_gpnet(), "gpnet", ds, None, epochs=3, checkpoint=tmp_path / "b.pt",
-              on_epoch=stop_after_two, **kw)
-    resumed = train(_gpnet(), "gpnet", ds, None, epochs=3, checkpoint=tmp_path / "b.pt", **kw)
+    straight, resumed = _straight_and_resumed(_gpnet, "gpnet", ds, tmp_path, **kw)
     for col in ("train_total", "train_proposal", "train_grasp", "train_offset"):
         np.testing.assert_allclose(straight[col], resumed[col], rtol=1e-5)
     from l2g.models.gpnet import GPNet, load_checkpoint
@@ -149,9 +152,7 @@ def test_gpnet_resume_equals_an_uninterrupted_run(tiny_data, tmp_path, monkeypat
     for (k, v), (_, w) in zip(a.state_dict().items(), b.state_dict().items()):
         assert torch.allclose(v, w, atol=1e-6), k
     # the generator matters: resuming with a fresh one gives another run
-    with pytest.raises(Stop):
-        train(_gpnet(), "gpnet", ds, None, epochs=3, checkpoint=tmp_path / "c.pt",
-              on_epoch=stop_after_two, **kw)
+    _interrupt(_gpnet, "gpnet", ds, tmp_path / "c.pt", **kw)
     monkeypatch.setattr(GPNet, "set_rng_state", lambda self, state: None)
     fresh = train(_gpnet(), "gpnet", ds, None, epochs=3, checkpoint=tmp_path / "c.pt", **kw)
     assert not np.allclose(straight["train_total"], fresh["train_total"], rtol=1e-5)
