@@ -29,7 +29,7 @@ LAYERS = [
     ("training", ("l2g.train", "l2g.pretraining", "l2g.release")),
     ("evaluation", ("l2g.evaluate", "l2g.inference")),
     ("analysis", ("l2g.diagnostics", "l2g.learning_curve", "l2g.claims")),
-    ("report", ("l2g.report", "l2g.readme")),
+    ("report", ("l2g.report", "l2g.readme", "l2g.headline")),
     ("entry points", ("l2g.cli", "l2g.__main__", "l2g.pipeline")),
 ]
 LAYER = {prefix: number for number, (_, prefixes) in enumerate(LAYERS) for prefix in prefixes}
