@@ -116,17 +116,17 @@ def test_table_points_are_dropped_on_request_and_the_cloud_meets_the_trained_den
 
 
 def test_clouds_outside_the_benchmark_frame_get_a_warning_and_still_give_grasps(scene):
-    """Off-centre, below the table, the table's own points: one `warning:` line each on
-    stderr, the grasps still computed; the benchmark's own clouds get none."""
-    from l2g.inference import load_cloud
+    """Off-centre (recentred), below the table, the table's own points: one `warning:` line
+    each on stderr, the grasps still computed; the benchmark's own clouds get none."""
+    from l2g.inference import load_cloud, predict_cloud
     tmp, cloud = scene
     np.save(tmp / "off.npy", cloud + [0.2, -0.1, 0.0])
     r = run_cli("predict", "--cloud", tmp / "off.npy", "--model", tmp / "model.pt", "--out", tmp / "off.npz")
-    assert r.returncode == 0 and (tmp / "off.npz").is_file()
+    assert r.returncode == 0 and len(np.load(tmp / "off.npz")["scores"]) > 0
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("warning:") and "centroid is 0.23 m" in lines[0]
+    assert "recentred" in lines[0] and "moved by (-0.200, " in lines[0]
     cases = {"camera_frame": (cloud - [0, 0, 0.5], "below the table plane"),
-             "shifted_5cm": (cloud + [0.06, 0, 0], "centroid"),
              "table": (np.concatenate([cloud, np.column_stack([np.random.default_rng(2).uniform(-0.05, 0.05, (
                  len(cloud) // 5, 2)), np.zeros(len(cloud) // 5)])]), "--remove-table")}
     for name, (points, needle) in cases.items():
@@ -138,6 +138,64 @@ def test_clouds_outside_the_benchmark_frame_get_a_warning_and_still_give_grasps(
     load_cloud(tmp / "table.npy", remove_table=True, warn=seen.append)
     load_cloud(tmp / "cloud.npy", warn=seen.append)
     assert seen == []
+    # 6 cm off the axis is recentred, 4 cm (inside the benchmark's 3.3 cm spread plus margin) is not
+    centroid = np.r_[cloud[:, :2].mean(axis=0), 0.0]
+    for shift, recentred in ((0.06, True), (0.04, False)):
+        seen = []
+        predict_cloud(cloud - centroid + [shift, 0, 0], tmp / "model.pt", warn=seen.append)
+        assert len(seen) == int(recentred) and all("recentred" in line for line in seen), (shift, seen)
+
+
+def test_an_off_centre_cloud_is_recentred_and_gives_the_centred_clouds_grasps_moved_back(tmp_path, capsys):
+    """examples/box.npy centred on the z axis, and the same cloud 0.3 m off in x: the
+    shipped model finds grasps on both, the off-centre cloud's are the centred cloud's
+    moved 0.3 m in x (orientations, widths and scores the same), and one stderr line
+    says it was recentred and by how much; the centred one gets no line."""
+    from l2g.cli import main
+    box = np.load(REPO / "examples" / "box.npy").astype(np.float64)
+    centred = box - np.r_[box[:, :2].mean(axis=0), 0.0]
+    np.save(tmp_path / "centred.npy", centred)
+    np.save(tmp_path / "off.npy", centred + [0.3, 0.0, 0.0])
+    model = inference.RELEASED_MODEL
+    assert main(["predict", "--cloud", str(tmp_path / "centred.npy"), "--model", str(model),
+                 "--out", str(tmp_path / "centred.npz")]) == 0
+    assert capsys.readouterr().err == ""
+    assert main(["predict", "--cloud", str(tmp_path / "off.npy"), "--model", str(model),
+                 "--out", str(tmp_path / "off.npz")]) == 0
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("warning:") and "recentred" in lines[0], lines
+    assert "0.30 m from the z axis" in lines[0] and "(-0.300, 0.000, 0) m" in lines[0]
+    a, b = np.load(tmp_path / "centred.npz"), np.load(tmp_path / "off.npz")
+    assert len(a["scores"]) > 0 and len(b["scores"]) == len(a["scores"])
+    np.testing.assert_allclose(b["centers"], a["centers"] + [0.3, 0, 0], atol=1e-6)
+    np.testing.assert_allclose(b["contacts"], a["contacts"] + [0.3, 0, 0], atol=1e-6)
+    for key in ("quaternions", "widths", "scores"):
+        np.testing.assert_allclose(b[key], a[key], atol=1e-6, err_msg=key)
+
+
+def test_no_grasp_is_said_in_one_line_and_the_run_still_succeeds(scene):
+    """A model whose threshold no score reaches: exit 0, an empty grasp file, and one
+    `warning:` line naming the threshold and the best score reached."""
+    tmp, _ = scene
+    torch.manual_seed(0)
+    model = L2G(encoder="pointnet", n_samples=32, neighbourhood=16, score_threshold=1.0, init="torch")
+    save_checkpoint(model, tmp / "strict.pt")
+    r = run_cli("predict", "--cloud", tmp / "cloud.npy", "--model", tmp / "strict.pt", "--out", tmp / "none.npz")
+    assert r.returncode == 0, r.stderr
+    assert len(np.load(tmp / "none.npz")["scores"]) == 0 and r.stdout.startswith("0 grasps -> ")
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("warning:") and "no grasp" in lines[0], lines
+    assert "threshold (1)" in lines[0] and "the best scored 0." in lines[0]
+
+
+def test_help_and_the_examples_page_name_the_quaternion_order_and_the_frame():
+    r = run_cli("predict", "--help")
+    assert r.returncode == 0
+    text = " ".join(r.stdout.split())
+    assert "quaternions (w, x, y, z)" in text and "(w, x, y, z) order" in text
+    assert "in the cloud's frame" in text and "recentred" in text
+    page = (REPO / "examples" / "README.md").read_text()
+    assert "(w, x, y, z)" in page and "recentred" in page
 
 
 def test_the_example_clouds_are_benchmark_views_in_its_frame(load_script):
@@ -184,8 +242,11 @@ def test_demo_writes_grasps_and_a_page_and_says_how_long_it_took(scene):
     tmp, _ = scene
     r = run_cli("demo", "--model", tmp / "model.pt", "--out", tmp / "demo")
     assert r.returncode == 0, r.stderr
-    assert r.stderr == ""          # the shipped example is in the benchmark's frame: no warning
     g = np.load(tmp / "demo" / "grasps.npz")   # an untrained model: maybe no grasp at all
+    # the shipped example is in the benchmark's frame: no warning, but the one line saying
+    # why when no grasp comes back
+    lines = r.stderr.strip().splitlines()
+    assert lines == [] if len(g["scores"]) else (len(lines) == 1 and "no grasp" in lines[0]), lines
     assert g["centers"].shape == (len(g["scores"]), 3) and (tmp / "demo" / "grasps.html").stat().st_size > 10_000
     out = r.stdout
     assert f"{len(g['scores'])} grasps -> " in out and "mug.npy (3069 points)" in out and "done in " in out

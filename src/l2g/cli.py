@@ -31,10 +31,13 @@ predict    grasps for a point cloud with a trained model (L2G or GPNet)::
     the object roughly centred in x, y (as ``examples/*.npy``).  A cloud spanning more
     than 1 unit is refused (millimetres?); ``--remove-table`` drops the table's points
     (z <= 2 mm), else more than 5 % of them get a warning, as do points over 1 cm below
-    the table (z down? a camera-frame cloud?) and a centroid over 5 cm from the z axis
-    (``warning: ...`` on stderr; the grasps are still computed).  GRASPS.npz: ``centers``,
-    ``quaternions`` (w x y z), ``widths``, ``contacts`` (N, 2, 3), ``scores``, sorted by
-    score, in the input's frame: usable as IN.npz of ``simulate``.  Without ``--model``:
+    the table (z down? a camera-frame cloud?) (``warning: ...`` on stderr; the grasps are
+    still computed).  A centroid over 5 cm from the z axis is recentred: predicted moved
+    onto the axis, the grasps moved back (one warning line says by how much).  No grasp
+    at all comes with one warning line saying why (exit status 0).  GRASPS.npz:
+    ``centers``, ``quaternions`` (w, x, y, z), ``widths``, ``contacts`` (N, 2, 3),
+    ``scores``, sorted by score, in the input's frame: usable as IN.npz of ``simulate``.
+    Without ``--model``:
     models/procedural/l2g_deco_seed0.pt when `dvc repro` has trained it, else release/procedural/l2g_deco.pt, the
     git-tracked copy (the ``release@l2g_deco`` stage; GPNet-PointNet++: release/procedural/gpnet_pointnet2.pt).
 

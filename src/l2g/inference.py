@@ -11,12 +11,21 @@ What a cloud must be (the frame of the benchmark the models were trained in):
   warning says so when they are more than 5 % of the cloud); points more than 1 cm
   below the table get a warning (a camera-frame cloud? z down?);
 * the object **roughly centred in x, y** (the benchmark's objects stand at the origin
-  and their views' centroids lie within 3.3 cm of it): a centroid farther than 5 cm
-  from the z axis gets a warning, since the networks see ``cloud / (0.11, 0.11, 0.22)``
-  and an object off to the side is outside what they were trained on.  Warnings go to
-  stderr as ``warning: ...`` lines; the grasps are still computed.
+  and their views' centroids lie within 3.3 cm of it).  The networks see
+  ``cloud / (0.11, 0.11, 0.22)``, so an object off to the side is outside what they
+  were trained on (an off-centre cloud used to give no grasp at all): a cloud whose
+  centroid lies farther than 5 cm from the z axis is **recentred**, moved in x, y so
+  that its centroid lies on the axis, and the grasps are moved back into its frame
+  (:func:`predict_cloud`; a translation in x, y keeps the table plane and the
+  orientations).  Warnings go to stderr as ``warning: ...`` lines, one for the
+  recentring too; the grasps are still computed.  When none comes back, one line says
+  why (:func:`no_grasp_reason`).
 
-The output is in the input's frame and directly usable by `python -m l2g simulate`.
+The output is in the input's frame and directly usable by `python -m l2g simulate`:
+``centers`` (N, 3) contact midpoints and ``contacts`` (N, 2, 3) in metres,
+``quaternions`` (N, 4) in **(w, x, y, z)** order (the gripper frame in the cloud's
+frame: x the closing axis, the palm along +z; docs/data.md), ``widths`` (N,) in metres,
+``scores`` (N,), sorted by score.
 Without ``--model`` the default run's L2G-DeCo checkpoint is used: ``models/procedural/l2g_deco_seed0.pt``
 when `dvc repro` has trained it, else ``release/procedural/l2g_deco.pt``, the copy git ships
 (``python -m l2g.release``, the ``release`` stage).
@@ -40,7 +49,7 @@ DEMO_CLOUD = EXAMPLES / "mug.npy"
 CLOUD_EXTENSIONS = (".npy", ".ply", ".pcd", ".xyz")
 MAX_EXTENT = 1.0   # m: a cloud wider than this is almost surely not in metres
 TABLE_Z = 0.002    # m: points at or below this height are the table's (l2g.data.views.TABLE_Z)
-OFF_CENTRE = 0.05  # m: a centroid farther than this from the z axis is warned about
+OFF_CENTRE = 0.05  # m: a cloud whose centroid lies farther than this from the z axis is recentred
 BELOW_TABLE = 0.01  # m: points lower than -BELOW_TABLE are warned about
 TABLE_FRACTION = 0.05  # warn when more than this fraction of the points are the table's
 MISSING_MODEL_FIX = ("run `dvc repro train_l2g@l2g_deco-0` to train it, or use the shipped "
@@ -65,12 +74,33 @@ def cloud_warnings(points: np.ndarray) -> list[str]:
         out.append(f"{low} points lie more than {BELOW_TABLE * 100:.0f} cm below the table plane "
                    f"(lowest z = {points[:, 2].min():.3f} m): the cloud must be z up with the table at "
                    "z = 0 (a camera-frame cloud?)")
-    cx, cy = points[:, :2].mean(axis=0)
-    off = float(np.hypot(cx, cy))
-    if off > OFF_CENTRE:
-        out.append(f"the cloud's centroid is {off:.2f} m from the z axis (x = {cx:.3f}, y = {cy:.3f} m): "
-                   f"the models expect the object roughly centred in x, y (within ~{OFF_CENTRE * 100:.0f} cm); "
-                   "subtract the centroid's x and y first")
+    return out
+
+
+def centring_offset(points: np.ndarray) -> np.ndarray:
+    """The (3,) offset (cx, cy, 0) by which :func:`predict_cloud` moves a cloud whose x, y
+    centroid lies more than ``OFF_CENTRE`` from the z axis (zeros otherwise): it predicts
+    on ``points - offset`` and adds the offset back to the grasps."""
+    cx, cy = np.asarray(points, dtype=np.float64)[:, :2].mean(axis=0)
+    if np.hypot(cx, cy) <= OFF_CENTRE:
+        return np.zeros(3)
+    return np.array([cx, cy, 0.0])
+
+
+def centring_line(offset: np.ndarray) -> str:
+    """The one line that says a cloud was recentred, and by how much."""
+    cx, cy = (round(float(v), 3) + 0.0 for v in offset[:2])     # + 0.0: no "-0.000"
+    return (f"the cloud's centroid is {np.hypot(cx, cy):.2f} m from the z axis (x = {cx:.3f}, y = {cy:.3f} m), "
+            f"outside the trained frame (objects centred within ~{OFF_CENTRE * 100:.0f} cm): recentred, predicted "
+            f"on the cloud moved by ({-cx + 0.0:.3f}, {-cy + 0.0:.3f}, 0) m and the grasps moved back into its frame")
+
+
+def shift_grasps(grasps: dict, offset: np.ndarray) -> dict:
+    """``grasps`` translated by ``offset`` (centres and contacts; orientations, widths and scores unchanged)."""
+    offset = np.asarray(offset, dtype=np.float64)
+    out = dict(grasps)
+    out["centers"] = np.asarray(grasps["centers"]) + offset
+    out["contacts"] = np.asarray(grasps["contacts"]) + offset
     return out
 
 
@@ -154,12 +184,16 @@ def load_predictor(model_path: str | Path | None = None):
 
 
 def predict_cloud(points: np.ndarray, model_path: str | Path | None = None, top_k: int | None = None,
-                  n_points: int | None = None, seed: int = 0, model=None, extra: dict | None = None) -> dict:
+                  n_points: int | None = None, seed: int = 0, model=None, extra: dict | None = None,
+                  recentre: bool = True, warn=None) -> dict:
     """Grasps for one cloud with an L2G or GPNet checkpoint (default: :func:`default_model`)
-    or an already loaded ``model`` (with its checkpoint's ``extra``).
+    or an already loaded ``model`` (with its checkpoint's ``extra``), in the cloud's frame.
 
     The cloud is subsampled to the point count the model was trained with (recorded in
     the checkpoint; 1024 when it is not), so the neighbourhoods have the density it knows.
+    An off-centre cloud (``recentre``, :func:`centring_offset`) is predicted moved onto the
+    z axis and its grasps moved back; :func:`centring_line` goes to ``warn`` (default: a
+    ``warning:`` line on stderr).
     """
     import torch
 
@@ -169,12 +203,48 @@ def predict_cloud(points: np.ndarray, model_path: str | Path | None = None, top_
         model, extra, _ = load_predictor(model_path)
     n_points = n_points or (extra or {}).get("fingerprint", {}).get("n_points", 1024)
     model.eval()
+    offset = centring_offset(points) if recentre else np.zeros(3)
+    if offset.any():
+        (warn or (lambda line: print(f"warning: {line}", file=sys.stderr)))(centring_line(offset))
+        points = np.asarray(points, dtype=np.float64) - offset
     pts = sample_points(points, n_points, np.random.default_rng(seed)) if len(points) > n_points else points
     with torch.no_grad():
         grasps = model.predict(pts)
     if top_k is not None:
         grasps = {k: (v[:top_k] if isinstance(v, np.ndarray) and v.ndim else v) for k, v in grasps.items()}
-    return grasps
+    return shift_grasps(grasps, offset) if offset.any() else grasps
+
+
+def no_grasp_reason(points: np.ndarray, model, extra: dict | None = None, top_k: int | None = None,
+                    seed: int = 0) -> str:
+    """One line saying why :func:`predict_cloud` gave no grasp for ``points`` with ``model``.
+
+    A model keeps a grasp when its score reaches the model's threshold, its width fits the
+    gripper and its centre lies above the table.  For L2G the cloud is predicted once more
+    with no score threshold, so the line can give the best score its candidates reached.
+    """
+    if top_k is not None and top_k < 1:
+        return f"no grasp: --top {top_k} keeps none"
+    from l2g.models.l2g import L2G
+
+    config = getattr(model, "config", {})
+    threshold, max_width = config.get("score_threshold"), config.get("max_width")
+    if threshold is None or not max_width:
+        return "no grasp: none of the model's candidates passed its score, width and height checks"
+    if isinstance(model, L2G):
+        try:
+            config["score_threshold"] = -np.inf
+            fit = predict_cloud(points, model=model, extra=extra, seed=seed, warn=lambda line: None)
+        finally:
+            config["score_threshold"] = threshold
+        if len(fit["scores"]):
+            return (f"no grasp: none of the {len(fit['scores'])} candidates that fit the gripper above the table "
+                    f"scored at least the model's threshold ({threshold:g}); the best scored "
+                    f"{float(fit['scores'].max()):.3f} (a cloud unlike the training views? an untrained model?)")
+        return ("no grasp: none of the sampled candidates fits the gripper (width under "
+                f"{max_width * 1000:.0f} mm) with its centre above the table (z > 0)")
+    return (f"no grasp: none of the model's candidates scored at least its threshold ({threshold:g}) with a "
+            f"width under {max_width * 1000:.0f} mm and the centre above the table (z > 0)")
 
 
 def save_grasps(grasps: dict, path: str | Path) -> None:
@@ -198,11 +268,18 @@ def _shown(path: Path) -> str:
         return str(path)
 
 
+def _warn_for(path):
+    """A warn callback: one ``warning: PATH: ...`` line on stderr."""
+    return lambda line: print(f"warning: {path}: {line}", file=sys.stderr)
+
+
 def predict_main(args) -> int:
     """`python -m l2g predict ...` (arguments parsed by l2g.cli)."""
     points = load_cloud(args.cloud, remove_table=args.remove_table)
     model, extra, path = load_predictor(args.model)
-    grasps = predict_cloud(points, top_k=args.top, model=model, extra=extra)
+    grasps = predict_cloud(points, top_k=args.top, model=model, extra=extra, warn=_warn_for(args.cloud))
+    if len(grasps["scores"]) == 0:
+        _warn_for(args.cloud)(no_grasp_reason(points, model, extra, top_k=args.top))
     save_grasps(grasps, args.out)
     print(f"{len(grasps['scores'])} grasps -> {args.out}  (model {_shown(path)})")
     if args.html:
@@ -218,11 +295,13 @@ def demo_main(args) -> int:
     points = load_cloud(cloud, remove_table=args.remove_table)
     model, extra, path = load_predictor(args.model)
     t1 = time.perf_counter()
-    grasps = predict_cloud(points, top_k=args.top, model=model, extra=extra)
+    grasps = predict_cloud(points, top_k=args.top, model=model, extra=extra, warn=_warn_for(cloud))
     t2 = time.perf_counter()
     out = Path(args.out)
     save_grasps(grasps, out / "grasps.npz")
     n = len(grasps["scores"])
+    if n == 0:
+        _warn_for(cloud)(no_grasp_reason(points, model, extra, top_k=args.top))
     write_view(points, grasps, cloud.stem, out / "grasps.html",
                title=f"{path.name} on {cloud.name}: {n} grasps")
     t3 = time.perf_counter()
@@ -235,19 +314,29 @@ def demo_main(args) -> int:
 
 CLOUD_HELP = ("one partial view of one object: (N, 3) points in metres, z up with the table plane at "
               "z = 0, the object roughly centred in x, y (like examples/*.npy). A cloud spanning over 1 unit "
-              "is refused (millimetres?); table points, points under the table and an off-centre "
-              "centroid (> 5 cm) get a warning")
+              "is refused (millimetres?); table points and points under the table get a warning; a "
+              "centroid over 5 cm from the z axis is recentred (one warning line), the grasps moved back")
 PREDICT_EPILOG = """\
 what a cloud must be (the frame of the benchmark the models were trained in):
   units    metres; a cloud spanning more than 1 unit is refused (in millimetres? divide by 1000)
   frame    z up, the table plane at z = 0: the table's own points (z <= 2 mm) are dropped
            by --remove-table (a warning when over 5 % of the cloud is table); points
            more than 1 cm below z = 0 get a warning (a camera-frame cloud?)
-  centring the object roughly centred in x, y: a centroid more than 5 cm from the z axis
-           gets a warning (the networks were trained on objects at the origin)
+  centring the object roughly centred in x, y (the networks were trained on objects at the
+           origin): a cloud whose centroid lies more than 5 cm from the z axis is recentred,
+           predicted moved onto the axis, and its grasps are moved back (one warning line)
   content  one partial view of a single object, at least 32 points
 warnings go to stderr and the grasps are still computed; errors are one line, exit status 2.
-The grasps are in the cloud's frame (valid input to `l2g simulate`).
+No grasp at all (exit status 0) comes with one warning line saying why.
+
+output (GRASPS.npz, sorted by score; everything in the cloud's frame, as given, even when
+recentred; valid input to `l2g simulate`):
+  centers      (N, 3) m, the contact midpoints
+  quaternions  (N, 4) the gripper's orientation, in (w, x, y, z) order: its x axis is the
+               closing axis, its palm along +z (it approaches along -z)
+  widths       (N,) m, the opening at the contacts
+  contacts     (N, 2, 3) m, c1 = centre - width/2 x, c2 = centre + width/2 x
+  scores       (N,) the model's grasp scores (kept: at least its threshold, 0.5 for the shipped models)
 
 default model: models/procedural/l2g_deco_seed0.pt when `dvc repro` has trained it, else release/procedural/l2g_deco.pt
 (shipped with git); GPNet-PointNet++'s: release/procedural/gpnet_pointnet2.pt (float16).
@@ -264,7 +353,9 @@ def add_predict_parser(subparsers) -> None:
     p.add_argument("--model", default=None,
                    help="L2G or GPNet checkpoint (default: models/procedural/l2g_deco_seed0.pt if `dvc repro` trained it, "
                         "else the shipped release/procedural/l2g_deco.pt)")
-    p.add_argument("--out", required=True, help="output .npz (centers, quaternions, widths, contacts, scores)")
+    p.add_argument("--out", required=True,
+                   help="output .npz in the cloud's frame: centers, quaternions (w, x, y, z), widths, contacts, "
+                        "scores (below)")
     p.add_argument("--html", default=None, help="also write a self-contained meshcat page")
     p.add_argument("--top", type=int, default=None, help="keep the K best grasps")
     p.add_argument("--remove-table", action="store_true", help="drop points at z <= 2 mm first")
