@@ -28,6 +28,41 @@ def test_decision_rule(sides, rule, expected):
     assert C.decide(sides, rule) == expected
 
 
+@pytest.mark.parametrize("n", [2, 4, 6])
+def test_most_needs_more_than_half_above(n):
+    """A claim about "most" quantities: exactly half of them above is no majority (the
+    rest undecided: inconclusive; the rest below: does not hold); one more above holds."""
+    half = n // 2
+    assert C.decide(["above"] * half + ["undecided"] * half, "most") == C.INCONCLUSIVE
+    assert C.decide(["above"] * half + ["below"] * half, "most") == C.FAILS
+    assert C.decide(["above"] * (half + 1) + ["undecided"] * (half - 1), "most") == C.HOLDS
+
+
+def _claim_on_thesis_values(rule, values, threshold=0.0):
+    """A claim whose quantities' published (thesis) values are `values`; the intervals are
+    all undecided, so only the thesis verdict is at stake."""
+    quantities = [C.Quantity(f"q{i}", 0.0, -1.0, 1.0, threshold=threshold, thesis=v) for i, v in enumerate(values)]
+    return C.Claim("t", "t", rule, quantities)
+
+
+def test_the_thesis_verdict_of_most_needs_more_than_half_above():
+    """The report's verdict on the thesis' own numbers: with exactly half of a "most"
+    claim's published quantities above the threshold the claim does not hold."""
+    assert _claim_on_thesis_values("most", [0.1, 0.2, -0.1, -0.2]).thesis_verdict == C.FAILS
+    assert _claim_on_thesis_values("most", [0.1, -0.1]).thesis_verdict == C.FAILS
+    assert _claim_on_thesis_values("most", [0.1, 0.2, 0.3, -0.2]).thesis_verdict == C.HOLDS
+    assert _claim_on_thesis_values("most", [0.1, 0.2, -0.1]).thesis_verdict == C.HOLDS
+    # on its threshold is not above it (20x for the speed ratio)
+    assert _claim_on_thesis_values("most", [20.0, 30.0, 20.0], threshold=20.0).thesis_verdict == C.FAILS
+    # "every": one published quantity not above is enough to fail
+    assert _claim_on_thesis_values("every", [0.1, 0.2, 0.3, -0.2]).thesis_verdict == C.FAILS
+    assert _claim_on_thesis_values("every", [0.1, 0.2]).thesis_verdict == C.HOLDS
+    # the verdict survives the claims.csv round trip the report reads
+    claim = _claim_on_thesis_values("most", [0.1, 0.2, -0.1, -0.2])
+    (back,) = C.claims_from_table(C.claims_table([claim]))
+    assert back.thesis_verdict == C.FAILS
+
+
 def test_unknown_rule_is_a_value_error():
     with pytest.raises(ValueError, match="unknown rule"):
         C.decide(["above"], "some")
