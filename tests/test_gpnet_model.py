@@ -166,6 +166,26 @@ def test_proposal_labels_on_a_hand_computed_view():
     assert succ["positive"].tolist() == [7] and succ["negative"].tolist() == [6, 10, 11]
 
 
+@pytest.mark.parametrize("order", ["failed first", "successful first"])
+def test_a_proposal_with_a_failed_and_a_successful_grasp_is_positive_whatever_their_order(order):
+    """Point 3 and anchor 0 (key 6) match a failed and a successful grasp, point 4 and anchor 1
+    (key 9) two successful ones and a failed one, point 5 and anchor 0 (key 10) only failed ones:
+    keys 6 and 9 have a successful grasp (positive, also with label="success"), key 10 none,
+    in any order of the grasps."""
+    anchors = np.array([[0.0, 0, 0], [1.0, 0, 0]])
+    point = np.array([3, 3, 4, 4, 4, 5, 5])
+    centres = np.array([[0.05, 0, 0], [0, 0.05, 0], [1.0, 0.05, 0], [1.0, 0, 0.05], [0.95, 0, 0],
+                        [0, 0, 0.05], [0.05, 0, 0]])
+    ok = np.array([False, True, True, False, True, False, False])
+    order = np.arange(len(point)) if order == "failed first" else np.arange(len(point))[::-1]
+    point, centres, ok = point[order], centres[order], ok[order]
+    cand = proposal_labels(point, centres, ok, anchors, 0.1)
+    assert dict(zip(cand["positive"].tolist(), cand["positive_ok"].tolist())) == {6: True, 9: True, 10: False}
+    succ = proposal_labels(point, centres, ok, anchors, 0.1, label="success")
+    assert succ["positive"].tolist() == [6, 9] and succ["positive_ok"].all()
+    assert succ["negative"].tolist() == [7, 8, 10, 11]
+
+
 def test_proposal_sample_is_one_quarter_successful_one_quarter_failed_half_negative():
     pts, batch = cylinder_view()
     model = GPNet(**dict(SMALL, max_proposals_train=400))
