@@ -258,3 +258,26 @@ def test_linear_probe_weights_the_rare_categories():
     x[y == "rare", 0] += 1.0
     score = dp.linear_probe(x[::2], y[::2], x[1::2], y[1::2])
     assert 0.65 < score < 0.85
+
+
+
+def test_the_probe_standardises_with_the_training_half_only():
+    """No leak from the test half: the classifier and the standardisation come from the
+    training half, so each test view gets the verdict of the side of the training half's
+    boundary it lies on, whatever the test half's own mean and spread (one category
+    only, a single view, all moved as a whole)."""
+    rng = np.random.default_rng(0)
+    y_train = np.repeat(["a", "b"], 20)
+    x_train = np.where(y_train[:, None] == "a", 0.0, 10.0) + rng.normal(0, 0.3, size=(40, 3))
+    b_views = np.array([[9.8, 10.0, 10.2], [10.4, 9.9, 10.1], [10.9, 10.6, 10.3]])
+    a_views = np.array([[0.1, -0.2, 0.0], [0.4, 0.3, -0.1]])
+    both, labels = np.concatenate([a_views, b_views]), ["a"] * 2 + ["b"] * 3
+    assert dp.linear_probe(x_train, y_train, both, labels) == 1.0
+    # a test half of one category, near that category's training views: all right
+    assert dp.linear_probe(x_train, y_train, b_views, ["b"] * 3) == 1.0
+    assert dp.linear_probe(x_train, y_train, a_views, ["a"] * 2) == 1.0
+    # lone views between the categories: on a's side of the middle (5) a, on b's side b
+    for value, label in ((3.0, "a"), (7.0, "b")):
+        assert dp.linear_probe(x_train, y_train, np.full((1, 3), value), [label]) == 1.0, value
+    # the test half moved as a whole onto b's side: every view is b
+    assert dp.linear_probe(x_train, y_train, both + 10.0, ["b"] * 5) == 1.0
