@@ -142,6 +142,64 @@ def test_check_release_names_what_differs_and_the_command_line(tmp_path, capsys)
     assert "not found" in capsys.readouterr().err
 
 
+@pytest.fixture(scope="module")
+def released_files(tmp_path_factory):
+    """A tiny trained L2G checkpoint and its release (made once for the module)."""
+    tmp = tmp_path_factory.mktemp("released")
+    model, save = tiny("l2g")
+    save(model, tmp / "run.pt", extra=trained_extra(model, seconds=1.0))
+    dst = release.release_checkpoint(tmp / "run.pt", tmp / "rel" / "run.pt")
+    assert release.check_release(tmp / "run.pt", dst) == []
+    return tmp / "run.pt", dst
+
+
+@pytest.fixture
+def released(released_files):
+    """(source, release, a fresh copy of the release's payload to alter)."""
+    src, dst = released_files
+    return src, dst, ckpt.read(dst)
+
+
+def _check(src, payload, path) -> tuple[list[str], int]:
+    """check_release and `python -m l2g.release --check` on a release holding `payload`."""
+    torch.save(payload, path)
+    return release.check_release(src, path), release.main(["--check", str(src), str(path)])
+
+
+@pytest.mark.parametrize("key,value", [("score_threshold", 0.7), ("encoder", "deco"), ("n_samples", 64)])
+def test_the_check_fails_a_release_whose_config_is_not_the_trained_one(released, tmp_path, capsys, key, value):
+    """Another threshold or architecture shipped with the trained weights: not the model
+    that was trained (its grasps differ), whatever its weights."""
+    src, _, payload = released
+    assert payload["config"][key] != value
+    payload["config"][key] = value
+    problems, rc = _check(src, payload, tmp_path / "bad.pt")
+    assert rc == 1 and any("config" in p and key in p for p in problems), problems
+    assert "NOT the model of" in capsys.readouterr().out
+    del payload["config"][key]              # a key left out: differs too
+    problems, rc = _check(src, payload, tmp_path / "bad.pt")
+    assert rc == 1 and any("config" in p for p in problems), problems
+
+
+def test_the_check_fails_a_release_missing_or_adding_weight_tensors(released, tmp_path, capsys):
+    src, _, payload = released
+    state = payload["state_dict"]
+    first, last = sorted(state)[0], sorted(state)[-1]
+    missing = copy.deepcopy(payload)
+    del missing["state_dict"][last]
+    problems, rc = _check(src, missing, tmp_path / "missing.pt")
+    assert rc == 1 and any(last in p for p in problems), problems
+    none = copy.deepcopy(payload)
+    none["state_dict"] = {}                # no weights at all
+    problems, rc = _check(src, none, tmp_path / "none.pt")
+    assert rc == 1 and problems
+    added = copy.deepcopy(payload)
+    added["state_dict"]["stray.weight"] = state[first].clone()
+    problems, rc = _check(src, added, tmp_path / "added.pt")
+    assert rc == 1 and any("stray.weight" in p for p in problems), problems
+    assert "NOT the model of" in capsys.readouterr().out
+
+
 def _locks() -> dict[str, dict]:
     """Each lock file's stages: dvc.lock (the benchmark last run here) and the copy each
     other benchmark's committed report keeps of the dvc.lock that made it."""
