@@ -39,6 +39,49 @@ def test_a_changed_report_makes_the_check_fail(tmp_path):
     assert readme.update(copy, reports) is False and readme.update(copy, reports, check=True)
 
 
+def _copy_of_the_reports(tmp_path) -> tuple[Path, Path]:
+    """README.md and each committed benchmark's Table 5.1 and claims under tmp_path,
+    brought up to date by `python -m l2g.readme`: (readme, reports)."""
+    reports = tmp_path / "reports"
+    for name in readme.benchmarks(ROOT / "reports"):
+        (reports / name).mkdir(parents=True)
+        for f in ("table_5_1.csv", "claims.csv"):
+            (reports / name / f).write_text((ROOT / "reports" / name / f).read_text())
+    copy = tmp_path / "README.md"
+    copy.write_text(README.read_text())
+    assert readme.main(["--readme", str(copy), "--reports", str(reports)]) == 0
+    return copy, reports
+
+
+def test_the_check_fails_when_the_reports_index_is_stale(tmp_path, capsys):
+    """`python -m l2g.readme --check` exits 1 when reports/tables.md is not what the
+    reports generate, the README's answer block being up to date (a line added, a number
+    changed, the file missing), and writes nothing; a rewrite mends it."""
+    copy, reports = _copy_of_the_reports(tmp_path)
+    check = ["--check", "--readme", str(copy), "--reports", str(reports)]
+    index = reports / "tables.md"
+    text, readme_text = index.read_text(), copy.read_text()
+    number = re.search(r"\| (\d+\.\d) ", text)
+    for stale in (text + "\nAn old line.\n", text.replace(number.group(0), f"| {float(number.group(1)) + 1:.1f} ", 1),
+                  None):
+        if stale is None:
+            index.unlink()
+        else:
+            index.write_text(stale)
+        capsys.readouterr()
+        assert readme.main(check) == 1, stale
+        assert "tables.md" in capsys.readouterr().err
+        assert (index.read_text() if index.is_file() else None) == stale       # --check writes nothing
+        assert copy.read_text() == readme_text
+    assert readme.main(check[1:]) == 0 and index.read_text() == text
+    assert readme.main(check) == 0
+
+
+def test_the_committed_reports_index_is_what_the_reports_generate():
+    assert (ROOT / "reports" / "tables.md").read_text() == readme.index_page(ROOT / "reports"), \
+        "reports/tables.md differs from reports/: run `python -m l2g.readme`"
+
+
 def test_the_answer_comes_first_and_the_page_stays_short():
     """Table 5.1's headline and the verdicts end within the first 40 lines."""
     lines = README.read_text().splitlines()
