@@ -1,15 +1,23 @@
-"""The prepare stage is deterministic: the same seed writes the same bytes."""
+"""The prepare stage is deterministic: the same seed writes the same bytes, and a resumed or
+repeated prepare writes the bytes a fresh one writes, reusing no stale work."""
 import hashlib
+import importlib.util
+import json
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+import trimesh
+import yaml
 
 from l2g.config import load_params
+from l2g.data import prepare as prep
 from l2g.data.layout import GPNetData
 from l2g.data.prepare import PRETRAIN_POINTS, data_summary, prepare_benchmark, write_pretraining_shapes
+from l2g.objects import read_obj_parts
 from l2g.pretraining import pretraining_clouds, probe_accuracy
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -107,3 +115,195 @@ def test_probe_note_and_majority():
     assert "one category (a)" in probe_note({**ok, "train_labels": [0, 0]})
     assert "no held-out" in probe_note({**ok, "test_labels": []})
     assert np.isnan(probe_accuracy(None, {**ok, "test_labels": [2]}))
+
+
+# --------------------------------------------------------------------------- the resumable store
+# prepare_benchmark with each object's job replaced by a stand-in that returns, at once,
+# files that are a function of the whole job (its mesh and given parts included): the
+# store's reuse, placing and clean-up are what these tests are about, not the simulator.
+
+_URDF = """<?xml version="1.0" ?>
+<robot name="model.urdf"><link name="baseLink">
+<inertial><origin rpy="0 0 0" xyz="0 0 0"/><mass value="0.05"/>
+<inertia ixx="1e-3" ixy="0" ixz="0" iyy="1e-3" iyz="0" izz="1e-3"/></inertial>
+<visual><geometry><mesh filename="visual.obj" scale="1 1 1"/></geometry></visual>
+<collision><geometry><mesh filename="collision.obj" scale="1 1 1"/></geometry></collision>
+</link></robot>
+"""
+BLOCK = (0.04, 0.06, 0.08)
+
+
+def _obj(parts) -> str:
+    """An OBJ file of one ``o`` group per part (trimesh meshes)."""
+    lines, base = [], 0
+    for k, part in enumerate(parts):
+        lines.append(f"o part{k}")
+        lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in part.vertices]
+        lines += [f"f {a + 1 + base} {b + 1 + base} {c + 1 + base}" for a, b, c in part.faces]
+        base += len(part.vertices)
+    return "\n".join(lines) + "\n"
+
+
+def _box(extents, centre=(0.0, 0.0, 0.0)):
+    box = trimesh.creation.box(extents)
+    box.apply_translation(centre)
+    return box
+
+
+ONE_PART = [_box(BLOCK)]
+#: the same block as two halves: the same hull, rest pose and mesh, another decomposition
+TWO_HALVES = [_box((0.04, 0.03, 0.08), (0, -0.015, 0)), _box((0.04, 0.03, 0.08), (0, 0.015, 0))]
+
+
+def _block_folder(folder: Path, parts) -> Path:
+    """A pybullet-object-models style folder holding one block (YcbBlock/model.urdf) whose
+    visual mesh is the block and whose collision mesh is `parts`."""
+    block = folder / "YcbBlock"
+    block.mkdir(parents=True, exist_ok=True)
+    (block / "model.urdf").write_text(_URDF)
+    (block / "visual.obj").write_text(_obj([_box(BLOCK)]))
+    (block / "collision.obj").write_text(_obj(parts))
+    return folder
+
+
+def _stand_in_job(job: dict) -> dict:
+    """Files that are a function of every field of the job (mesh and given parts too):
+    an annotation, one depth file per view and the camera info."""
+    tag = hashlib.sha256(json.dumps({k: hashlib.sha256(v).hexdigest() if isinstance(v, bytes) else v
+                                      for k, v in job.items()}, sort_keys=True).encode()).hexdigest()
+    name = job["name"]
+    files = {f"annotations/candidate/{name}_c.npy": f"{tag} annotations".encode(),
+             **{f"images/{name}/render{v}Depth0001.exr": f"{tag} view {v}".encode() for v in range(job["n_views"])},
+             f"images/{name}/CameraInfo.npy": f"{tag} {job['n_views']} views".encode()}
+    row = {**dict.fromkeys(prep.ROW_COLUMNS, 0), "name": name, "parts": 1, "candidates": job["n_pairs"]}
+    return {"row": row, "files": files}
+
+
+@pytest.fixture
+def stand_in(monkeypatch):
+    """The stand-in job; returns the list of the objects whose job ran."""
+    ran = []
+    monkeypatch.setattr(prep, "_object_job", lambda job: ran.append(job["name"]) or _stand_in_job(job))
+    return ran
+
+
+def _store_params(tmp_path, parts=ONE_PART, **changes):
+    smoke = load_params(ROOT / "params.yaml", scale="smoke").prepare
+    shift = _block_folder(tmp_path / "shift_objects", parts)
+    return replace(smoke, **{"n_train": 2, "n_test": 1, "n_shift": 1, "pairs_per_object": 4, "train_views": 3,
+                             "test_views": 2, "workers": 1, "shift_objects": str(shift), **changes})
+
+
+def _interrupted_after_every_object(root: Path, p, monkeypatch) -> Path:
+    """A prepare stopped after every object's job finished and was stored, before the
+    benchmark was written: returns the store (``.<root>.partial/``, beside the root)."""
+    def stop_after_the_last(name):
+        if name == "shift_ycb_block":
+            raise KeyboardInterrupt("stopped")
+    monkeypatch.setattr(prep, "_object_done", stop_after_the_last)
+    with pytest.raises(KeyboardInterrupt):
+        prep.prepare_benchmark(root, p, seed=3, progress=False)
+    monkeypatch.setattr(prep, "_object_done", lambda name: None)
+    store = root.parent / f".{root.name}.partial"
+    assert len(list(store.glob("*.json"))) == p.n_train + p.n_test + p.n_shift      # every object kept
+    return store
+
+
+def test_job_fingerprint_follows_the_given_convex_parts():
+    """Two jobs that differ only in their object's given convex parts (e.g. a GPNet
+    object's processed/ decomposition) are two fingerprints: neither reuses the other's work."""
+    job = {"name": "a", "split": "train", "mesh": b"v 0 0 0\n", "parts": b"o p0\nv 0 0 0\n", "mass": 0.1,
+           "n_pairs": 4, "n_views": 2, "seed": 3, "index": 0}
+    base = prep.job_fingerprint(job)
+    assert prep.job_fingerprint(dict(job)) == base
+    assert prep.job_fingerprint({**job, "parts": b"o p0\nv 0 0 1\n"}) != base
+    assert prep.job_fingerprint({**job, "parts": b"o p0\nv 0 0 0\no p1\nv 0 0 0\n"}) != base
+    assert prep.job_fingerprint({**job, "parts": None}) != base
+    assert prep.job_fingerprint({**job, "parts": job["mesh"]}) != base
+
+
+def test_a_resumed_prepare_recomputes_an_object_whose_convex_parts_changed(tmp_path, stand_in, monkeypatch):
+    """The simulator builds an object from its convex parts: an object whose decomposition
+    changed after an interrupted run (its mesh unchanged) is prepared again, and the
+    benchmark is the one a fresh prepare of the new parts writes."""
+    p = _store_params(tmp_path)
+    root = tmp_path / "benchmark"
+    _interrupted_after_every_object(root, p, monkeypatch)
+    mesh = (root / "objects" / "shift_ycb_block.obj").read_bytes()
+    _block_folder(tmp_path / "shift_objects", TWO_HALVES)
+    stand_in.clear()
+    prep.prepare_benchmark(root, p, seed=3, progress=False)
+    assert stand_in == ["shift_ycb_block"]                      # the others were reused, it was not
+    assert (root / "objects" / "shift_ycb_block.obj").read_bytes() == mesh       # only the parts changed
+    assert len(read_obj_parts(root / "objects" / "shift_ycb_block_vhacd.obj")) == 2
+    prep.prepare_benchmark(tmp_path / "fresh", p, seed=3, progress=False)
+    assert digest(root) == digest(tmp_path / "fresh")
+
+
+def test_a_stray_file_in_a_finished_objects_folder_never_reaches_the_benchmark(tmp_path, stand_in, monkeypatch):
+    """A finished object's kept folder that holds a file its job did not write (a view of
+    an older run, say) is not reused as it is: the benchmark holds only the files the
+    object's job writes, the same as a fresh prepare's."""
+    p = _store_params(tmp_path)
+    root = tmp_path / "benchmark"
+    store = _interrupted_after_every_object(root, p, monkeypatch)
+    name = sorted(f.stem for f in store.glob("*.json"))[0]
+    views = store / name / "images" / name
+    assert (views / "render0Depth0001.exr").is_file()
+    (views / "render7Depth0001.exr").write_bytes(b"a view of another run")
+    (store / name / "notes.txt").write_text("stray")
+    prep.prepare_benchmark(root, p, seed=3, progress=False)
+    assert not (root / "images" / name / "render7Depth0001.exr").exists() and not (root / "notes.txt").exists()
+    prep.prepare_benchmark(tmp_path / "fresh", p, seed=3, progress=False)
+    assert digest(root) == digest(tmp_path / "fresh")
+
+
+def test_a_rerun_with_fewer_views_leaves_no_view_of_the_earlier_run(tmp_path, stand_in):
+    """prepare over the benchmark of an earlier run with more views (not emptied first):
+    each object's images/<name>/ holds this run's views only, and the benchmark is the one
+    a prepare into an empty folder writes."""
+    root = tmp_path / "benchmark"
+    prep.prepare_benchmark(root, _store_params(tmp_path), seed=3, progress=False)
+    fewer = _store_params(tmp_path, train_views=2, test_views=1)
+    table = prep.prepare_benchmark(root, fewer, seed=3, progress=False)
+    for name, split in zip(table["name"], table["split"]):
+        n = fewer.train_views if split == "train" else fewer.test_views
+        assert sorted(f.name for f in (root / "images" / name).iterdir()) == \
+            ["CameraInfo.npy", *(f"render{v}Depth0001.exr" for v in range(n))], name
+    prep.prepare_benchmark(tmp_path / "fresh", fewer, seed=3, progress=False)
+    assert digest(root) == digest(tmp_path / "fresh")
+
+
+def _prepare_module_of(package: Path):
+    """l2g.data.prepare as the copy of the package under `package` has it (its own file,
+    so the code it digests is the copy's)."""
+    spec = importlib.util.spec_from_file_location("l2g_prepare_copy", package / "data" / "prepare.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_fingerprint_follows_every_source_file_the_prepare_stage_runs(tmp_path):
+    """A changed line of the code that computes an object's files (the prepare stage's
+    dvc.yaml dependencies under src/l2g, and the simulator in any case) changes every
+    job's fingerprint: a resumed prepare never reuses labels of the old code."""
+    package = Path(prep.__file__).resolve().parents[1]
+    copy = tmp_path / "l2g"
+    shutil.copytree(package, copy, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    deps = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]["prepare"]["deps"]
+    entries = {d.removeprefix("src/l2g/") for d in deps if d.startswith("src/l2g/")} | {"sim"}
+    files = sorted(f for e in entries for f in ([copy / e] if (copy / e).is_file() else (copy / e).rglob("*.py")))
+    assert any(f.parent.name == "sim" for f in files) and len(files) > len(entries)
+    job = {"name": "a", "split": "train", "mesh": b"v 0 0 0\n", "parts": None, "mass": 0.1, "n_pairs": 4,
+           "n_views": 2, "seed": 3, "index": 0}
+    base = _prepare_module_of(copy).job_fingerprint(job)
+    assert base == prep.job_fingerprint(job)               # the copy is this code
+    unchanged = []
+    for f in files:
+        text = f.read_bytes()
+        f.write_bytes(text + b"\n# one more line\n")
+        if _prepare_module_of(copy).job_fingerprint(job) == base:
+            unchanged.append(f.relative_to(copy).as_posix())
+        f.write_bytes(text)
+    assert unchanged == [], f"a change to {unchanged} keeps the fingerprint"
+    assert _prepare_module_of(copy).job_fingerprint(job) == base
