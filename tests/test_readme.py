@@ -151,14 +151,13 @@ def test_the_index_sets_the_benchmarks_side_by_side_cell_by_cell(tmp_path):
 
 
 def test_the_ablations_baseline_row_matches_the_committed_procedural_metrics():
-    """The README's `dvc exp show` excerpt: its baseline row ("main") must be the committed
+    """The README's ablation table: its baseline row ("main") must be the committed
     procedural run's headline metrics and params, column by column."""
     text = README.read_text()
     block = text[text.index("<!-- ablation:"):]
-    block = block[block.index("```\n") + 4:]
-    block = block[:block.index("```")]
-    lines = [line.split() for line in block.splitlines() if line.strip()]
-    header, main = lines[0][1:], next(row[1:] for row in lines if row[0] == "main")
+    rows = [[cell.strip() for cell in line.strip().strip("|").split("|")]
+            for line in block.splitlines()[1:] if line.startswith("|")]
+    header, main = rows[0][1:], next(row[1:] for row in rows if row[0] == "main")
     assert len(header) == len(main) >= 5
     metrics = json.loads((ROOT / "reports" / "procedural" / "metrics.json").read_text())
     params = yaml.safe_load((ROOT / "params.yaml").read_text())
