@@ -1,5 +1,5 @@
 """What L2G's regressor heads output on 24 training views of GPNet's objects
-(docs/findings.md, "Is it our regression?"): the largest pre-tanh value of the c2 and
+(docs/findings.md, "The regression and the width gap"): the largest pre-tanh value of the c2 and
 pitch-cosine heads (saturation), the spread of the predicted pitch cosine against the
 ground-truth positives', the centre loss and the encoder's feature size; for a fresh model
 (seed 0, as run_configuration builds it) and for trained checkpoints.  First, the simulated

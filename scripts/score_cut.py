@@ -1,5 +1,5 @@
 """Each test view's best L2G score before the 0.5 cut, for a few checkpoints on GPNet's objects
-(docs/findings.md, "The original's model on GPNet's objects, three seeds").  Each checkpoint's
+(docs/findings.md, "Views without a grasp").  Each checkpoint's
 views are sampled with its own training seed (its fingerprint's), as its evaluation samples
 them.
 
