@@ -65,7 +65,7 @@ stages:
     cmd: >-
       python -m l2g.pipeline notebooks/03_l2g_training.ipynb 03_l2g_training_${item.run}_seed${item.seed}
       --out reports/${benchmark}/notebooks -p run ${item.run} -p seed ${item.seed}
-    deps:
+    deps: &train_l2g_deps
       - notebooks/03_l2g_training.ipynb
       - src/l2g/models
       - src/l2g/train.py
@@ -73,7 +73,7 @@ stages:
       - src/l2g/data/views.py
       - data/${benchmark}/benchmark
       - models/${benchmark}/deco_pretrained.pt
-    params:
+    params: &train_l2g_params
       - scale
       - benchmark
       - train.configurations.${item.run}
@@ -112,7 +112,7 @@ stages:
     cmd: >-
       python -m l2g.pipeline notebooks/04_gpnet_training.ipynb 04_gpnet_training_${item.run}_seed${item.seed}
       --out reports/${benchmark}/notebooks -p run ${item.run} -p seed ${item.seed}
-    deps:
+    deps: &train_gpnet_deps
       - notebooks/04_gpnet_training.ipynb
       - src/l2g/models
       - src/l2g/train.py
@@ -120,7 +120,7 @@ stages:
       - src/l2g/data/views.py
       - data/${benchmark}/benchmark
       - models/${benchmark}/deco_pretrained.pt
-    params:
+    params: &train_gpnet_params
       - scale
       - benchmark
       - train.configurations.${item.run}
@@ -371,6 +371,135 @@ stages:
       - reports/${benchmark}/headline:
           cache: false
 
+  # The learning curve (params.yaml `curve`; src/l2g/curve.py): the study's runs trained
+  # m times longer, for each budget m >= 2 of curve.budgets (budget 1 is the study's own
+  # run: never trained twice, one configuration, one number), a point per run, budget and
+  # seed, each a variant of the study (models/, data/, reports/<benchmark>/variants/x<m>/).
+  # The same notebooks as the study's stages, given `-p budget m` (a stage's budget is its
+  # cmd: DVC reruns a stage whose cmd changed), with the same deps and params (the YAML
+  # anchors above: one list), so a point whose options changed is trained again; the
+  # notebooks refuse a model trained otherwise (l2g.curve.check_trained).  DVC builds
+  # these matrices from params.yaml's top-level curve group (it resolves no scale); an
+  # empty list (curve.budgets: [], the default) makes no stage.
+  train_curve_l2g:
+    matrix:
+      run: ${curve.l2g_runs}
+      budget: ${curve.budgets}
+      seed: ${curve.seeds}
+    cmd: >-
+      python -m l2g.pipeline notebooks/03_l2g_training.ipynb 03_l2g_training_${item.run}_x${item.budget}_seed${item.seed}
+      --out reports/${benchmark}/notebooks -p run ${item.run} -p seed ${item.seed} -p budget ${item.budget}
+    deps: *train_l2g_deps
+    params: *train_l2g_params
+    outs:
+      - models/${benchmark}/variants/x${item.budget}/${item.run}_seed${item.seed}.pt
+      - reports/${benchmark}/variants/x${item.budget}/train/l2g/${item.run}_seed${item.seed}.csv:
+          cache: false
+      - reports/${benchmark}/notebooks/03_l2g_training_${item.run}_x${item.budget}_seed${item.seed}.html:
+          cache: false
+
+  train_curve_gpnet:
+    matrix:
+      run: ${curve.gpnet_runs}
+      budget: ${curve.budgets}
+      seed: ${curve.seeds}
+    cmd: >-
+      python -m l2g.pipeline notebooks/04_gpnet_training.ipynb 04_gpnet_training_${item.run}_x${item.budget}_seed${item.seed}
+      --out reports/${benchmark}/notebooks -p run ${item.run} -p seed ${item.seed} -p budget ${item.budget}
+    deps: *train_gpnet_deps
+    params: *train_gpnet_params
+    outs:
+      - models/${benchmark}/variants/x${item.budget}/${item.run}_seed${item.seed}.pt
+      - reports/${benchmark}/variants/x${item.budget}/train/gpnet/${item.run}_seed${item.seed}.csv:
+          cache: false
+      - reports/${benchmark}/notebooks/04_gpnet_training_${item.run}_x${item.budget}_seed${item.seed}.html:
+          cache: false
+
+  evaluate_curve_l2g:
+    matrix:
+      run: ${curve.l2g_runs}
+      budget: ${curve.budgets}
+      seed: ${curve.seeds}
+    cmd: >-
+      python -m l2g.pipeline notebooks/05_evaluation.ipynb 05_evaluation_${item.run}_x${item.budget}_seed${item.seed}
+      --out reports/${benchmark}/notebooks -p run ${item.run} -p seed ${item.seed} -p split test -p budget ${item.budget}
+    deps: &evaluate_curve_deps     # evaluate_l2g's, the point's model in place of the study's
+      - notebooks/05_evaluation.ipynb
+      - src/l2g/evaluate.py
+      - src/l2g/metrics.py
+      - src/l2g/models
+      - src/l2g/train.py
+      - src/l2g/objects
+      - src/l2g/data/views.py
+      - src/l2g/sim
+      - data/${benchmark}/benchmark
+      - models/${benchmark}/variants/x${item.budget}/${item.run}_seed${item.seed}.pt
+    params: *evaluate_params
+    outs: &evaluate_curve_outs
+      - data/${benchmark}/variants/x${item.budget}/eval/${item.run}_seed${item.seed}_test.npz
+      - reports/${benchmark}/variants/x${item.budget}/eval/${item.run}_seed${item.seed}_test.csv:
+          cache: false
+      - reports/${benchmark}/variants/x${item.budget}/eval/${item.run}_seed${item.seed}_test_precision.csv:
+          cache: false
+      - reports/${benchmark}/variants/x${item.budget}/eval/${item.run}_seed${item.seed}_test_protocols.csv:
+          cache: false
+      - reports/${benchmark}/notebooks/05_evaluation_${item.run}_x${item.budget}_seed${item.seed}.html:
+          cache: false
+
+  evaluate_curve_gpnet:
+    matrix:
+      run: ${curve.gpnet_runs}
+      budget: ${curve.budgets}
+      seed: ${curve.seeds}
+    cmd: >-
+      python -m l2g.pipeline notebooks/05_evaluation.ipynb 05_evaluation_${item.run}_x${item.budget}_seed${item.seed}
+      --out reports/${benchmark}/notebooks -p run ${item.run} -p seed ${item.seed} -p split test -p budget ${item.budget}
+    deps: *evaluate_curve_deps
+    params: *evaluate_params
+    outs: *evaluate_curve_outs
+
+  learning_curve:
+    # Gathers every point (the study's runs as budget 1 and the curve's stages above) into
+    # reports/<benchmark>/learning_curve.csv (`dvc plots show` draws it) and
+    # learning_curve.png, beside it: reports/<benchmark>/figures/ is the report stage's
+    # output, which no other stage may write into.  DVC has no per-point deps in a stage
+    # without a matrix: it depends on the folders the points are in (the study's train/
+    # and eval/, and variants/, which must exist: each benchmark's holds a README).  A
+    # point is refused where it is unfinished (no predictions .npz, which the evaluation
+    # writes last) or its history is not its budget's.
+    cmd: python -m l2g.pipeline notebooks/09_learning_curve.ipynb 09_learning_curve --out reports/${benchmark}/notebooks
+    deps:
+      - notebooks/09_learning_curve.ipynb
+      - src/l2g/curve.py
+      - src/l2g/metrics.py      # the per-view CSVs' summary
+      - src/l2g/config.py       # the runs' display names
+      - reports/${benchmark}/train
+      - reports/${benchmark}/eval
+      - reports/${benchmark}/variants
+      - reports/${benchmark}/table_5_1.csv   # the thesis' value of each run
+    params:
+      - scale
+      - benchmark
+      - seeds
+      - curve
+      - train.configurations
+      - train.epochs
+      - train.views_per_epoch
+      - train.lr
+      - l2g.epochs_factor
+      - scales.smoke.train
+      - scales.smoke.l2g
+      - scales.long.train
+      - scales.paper.train
+      - scales.paper.l2g
+    outs:
+      - reports/${benchmark}/learning_curve.csv:
+          cache: false
+      - reports/${benchmark}/learning_curve.png:
+          cache: false
+      - reports/${benchmark}/notebooks/09_learning_curve.html:
+          cache: false
+
 # `dvc metrics show`: a row per benchmark and run (reports/<benchmark>/headline/<run>.json,
 # the `headline` stage), a column per number: both benchmarks in one table of ~100
 # columns.  Each benchmark is named, since the other one's committed report is shown too;
@@ -386,9 +515,9 @@ metrics:
 # the benchmark params.yaml names (DVC resolves ${benchmark} here as in the stages): a
 # chart per training run and seed (each method's own loss on its own axis, never two
 # methods' on one), one precision-coverage chart of every run, and the learning curve
-# (reports/<benchmark>/learning_curve.csv, python -m l2g.learning_curve: simulation success
-# at the top 10 % against training views, a line per run and option set through the mean
-# of its seeds, each seed a dot). No run is named here: a folder target draws every CSV in
+# (reports/<benchmark>/learning_curve.csv, the learning_curve stage: simulation success
+# at the top 10 % against training views, a line per run (and option set, in the rows
+# python -m l2g.learning_curve wrote before) through the mean of its seeds, each seed a dot). No run is named here: a folder target draws every CSV in
 # it, and precision-coverage and the learning curve colour their lines by the CSV's rows,
 # so an added run appears in each. Templates: .dvc/plots/*.json; the page (.dvc/config
 # plots.html_template) carries Vega inline, so it draws offline.

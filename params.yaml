@@ -88,6 +88,20 @@ evaluate:
   workers: 2              # simulation processes
   figure_objects: 8       # objects drawn in Figure 5.1
 
+# The learning curve (dvc.yaml's train_curve_*, evaluate_curve_* and learning_curve stages):
+# the study's runs trained m times longer, m x train.epochs epochs (L2G: x l2g.epochs_factor)
+# with the rate halved every m x train.lr_halve_every, each point a variant of the study
+# (models/, reports/<benchmark>/variants/x<m>/).  The study's own runs are its m = 1 points,
+# so budgets lists m >= 2 only.  DVC builds the stages' matrices from this group as it
+# stands (it resolves no scale), so no scale changes it: e.g. dvc exp run -S 'curve.budgets=[3,10]'.
+# [] (the default): no extra training; reports/<benchmark>/learning_curve.csv then holds the
+# study's runs alone.  tests/test_pipeline.py's smoke repro sets budgets [2] for one run of each method.
+curve:
+  l2g_runs: [l2g_deco]          # each one of train.l2g_runs
+  gpnet_runs: [gpnet_pointnet2] # each one of train.gpnet_runs
+  budgets: []                   # multiples m >= 2 of the study's training
+  seeds: [0]                    # each one of seeds
+
 # where every simulation runs (docs/cluster.md); it changes no output, so no stage lists it
 simulation:
   backend: local          # local: a pool of prepare / evaluate.workers processes; ray: Ray tasks
@@ -101,7 +115,8 @@ scales:
     l2g: {n_samples: 32, neighbourhood: 16, epochs_factor: 2}
     gpnet: {max_proposals_train: 256}
     evaluate: {views: 2, n_points: 256, figure_objects: 2}
-  # 10x the training views, the schedule's shape kept: the runs of l2g.learning_curve --budgets 10
+  # 10x the training views, the schedule's shape kept: the same runs as the default scale's
+  # learning-curve points of budget 10 (curve.budgets: [10]; one configuration, one number)
   long:
     train: {epochs: 120, lr_halve_every: 30}
   paper:                  # the thesis' settings, for a GPU

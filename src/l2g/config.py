@@ -1,8 +1,9 @@
 """The study's parameters: `params.yaml`, one scale selected, validated strictly.
 
 `params.yaml` holds the default-scale values in one group per stage (`prepare`,
-`pretrain`, `train`, `l2g`, `gpnet`, `evaluate`), `simulation` (where every simulation
-runs: the backend, which changes no output) and, under `scales:`, the keys that
+`pretrain`, `train`, `l2g`, `gpnet`, `evaluate`), `curve` (the learning curve: the study's runs
+trained longer; dvc.yaml's matrices read it as it stands, so no scale changes it),
+`simulation` (where every simulation runs: the backend, which changes no output) and, under `scales:`, the keys that
 the `smoke`, `long` and `paper` scales change.  The top-level `scale:` key picks one.
 The top-level `benchmark:` key picks the objects, one entry of `benchmarks:` (each a
 set of `prepare` keys: where the objects come from, how many); its data, models and
@@ -113,6 +114,16 @@ class GPNetParams:
 
 
 @dataclasses.dataclass(frozen=True)
+class Curve:
+    """The learning curve (dvc.yaml's train_curve_* / evaluate_curve_* stages, whose
+    matrices DVC reads from this top-level group: no scale can change it)."""
+    l2g_runs: list          # L2G runs trained longer (each one of train.l2g_runs)
+    gpnet_runs: list        # GPNet ones (each one of train.gpnet_runs)
+    budgets: list           # multiples m >= 2 of the study's training; the study's own runs are m = 1
+    seeds: list             # seeds of each point (each one of `seeds`)
+
+
+@dataclasses.dataclass(frozen=True)
 class Evaluate:
     views: int              # test views 0..views-1 of every test / shift object
     n_points: int
@@ -142,6 +153,7 @@ class Params:
     l2g: L2GParams
     gpnet: GPNetParams
     evaluate: Evaluate
+    curve: Curve            # the learning curve: the study's runs trained `budgets` times longer
     simulation: Simulation  # never changes a byte of any output: in no stage's params (dvc.yaml)
 
     @property
@@ -225,6 +237,10 @@ def load_params(path: str | Path = "params.yaml", scale: str | None = None, seed
     for name, overrides in overrides_by_scale.items():
         overrides = overrides or {}
         _check_keys(f"scales.{name}.", overrides, list(_GROUPS), require_all=False)
+        if "curve" in overrides:
+            raise ConfigError(f"params.yaml: 'scales.{name}.curve': no scale may change the learning curve, since "
+                              "DVC reads dvc.yaml's curve matrices from the top-level curve group; set curve.budgets "
+                              "itself (dvc exp run -S 'curve.budgets=[2]')")
         for g, values in overrides.items():
             _check_keys(f"scales.{name}.{g}.", values or {}, fields[g], require_all=False)
             if name == scale:
@@ -236,6 +252,7 @@ def load_params(path: str | Path = "params.yaml", scale: str | None = None, seed
     params = Params(scale=scale, seed=seed, benchmark=benchmark, seeds=seeds,
                     **{g: _build(g, v) for g, v in groups.items()})
     _check_runs(params.train)
+    _check_curve(params)
     _check_l2g(params.l2g)
     _check_pretrain(params.pretrain)
     _check_simulation(params.simulation)
@@ -320,6 +337,37 @@ def _check_simulation(s: Simulation) -> None:
     if s.ray_address is not None and not s.ray_address.strip():
         raise ConfigError("params.yaml: simulation.ray_address should be a Ray address (host:port, ray://host:port "
                           "or auto) or null, got an empty string")
+
+
+def _check_curve(params: Params) -> None:
+    """curve.budgets: distinct integers >= 2 (1 is the study itself: one configuration,
+    one number); its runs among the study's, its seeds among `seeds`."""
+    c = params.curve
+    budgets = c.budgets
+    if not all(isinstance(b, int) and not isinstance(b, bool) for b in budgets) or len(set(budgets)) < len(budgets):
+        raise ConfigError(f"params.yaml: 'curve.budgets' should be a list of distinct integers, got {budgets!r}")
+    if 1 in budgets:
+        raise ConfigError("params.yaml: curve.budgets lists 1, the study's own training: its runs are the curve's "
+                          "budget-1 points already (one configuration, one number); list budgets >= 2 only")
+    if any(b < 1 for b in budgets):
+        raise ConfigError(f"params.yaml: curve.budgets should be whole multiples >= 2 of the training, got {budgets!r}")
+    for key, runs, study_key, study_runs in (("l2g_runs", c.l2g_runs, "train.l2g_runs", params.train.l2g_runs),
+                                             ("gpnet_runs", c.gpnet_runs, "train.gpnet_runs", params.train.gpnet_runs)):
+        for run in runs:
+            if run not in study_runs:
+                raise ConfigError(f"params.yaml: curve.{key} lists '{run}', which is not in {study_key} "
+                                  f"({', '.join(map(str, study_runs)) or 'empty'}): the curve's budget 1 is the study's run")
+        if len(set(runs)) < len(runs):
+            raise ConfigError(f"params.yaml: curve.{key} lists a run twice: {runs!r}")
+    if not c.l2g_runs and not c.gpnet_runs:
+        raise ConfigError("params.yaml: the curve has no run: curve.l2g_runs and curve.gpnet_runs are both empty")
+    if (not c.seeds or len(set(c.seeds)) < len(c.seeds)
+            or not all(isinstance(s, int) and not isinstance(s, bool) for s in c.seeds)):
+        raise ConfigError(f"params.yaml: 'curve.seeds' should be a non-empty list of distinct integers, got {c.seeds!r}")
+    for seed in c.seeds:
+        if seed not in params.seeds:
+            raise ConfigError(f"params.yaml: curve.seeds lists {seed}, which is not in seeds {params.seeds!r}: "
+                              "the curve's budget 1 is the study's run of that seed")
 
 
 def _check_runs(train: Train) -> None:

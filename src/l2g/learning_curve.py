@@ -1,6 +1,12 @@
 """Simulation success against training views: the study's runs trained for longer (or
 with other model options) on one benchmark, outside the pipeline.
 
+Superseded by the pipeline's learning curve (params.yaml ``curve``, dvc.yaml's
+``train_curve_*`` / ``evaluate_curve_*`` / ``learning_curve`` stages, :mod:`l2g.curve`),
+which shares its budgets, checks, rows and figure; this CLI stays for the committed
+points it made (model options, ``reports/<benchmark>/variants/``) until the pipeline
+reproduces them.
+
 A budget of ``m`` trains ``m x train.epochs`` epochs (L2G: times ``l2g.epochs_factor``)
 of ``train.views_per_epoch`` views, and halves the learning rate every
 ``m x train.lr_halve_every`` epochs, so every budget keeps the default's schedule shape
@@ -29,34 +35,26 @@ refuses them, since they would change nothing.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import re
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 import yaml
 
-from l2g import atomic, metrics
-from l2g.config import ConfigError, Params, load_params, run_name
+from l2g import atomic, curve
+from l2g.config import ConfigError, Params, load_params
+from l2g.curve import CELLS, ENCODER_OPTIONS, ORIGINAL_VIEWS, SHORT, option_label, plot_curve, thesis_values  # noqa: F401
 from l2g.study import Study
 
 KEY = ["run", "options", "budget", "seed"]
-#: The original L2G's training: 500 epochs of its ~196 training shapes, one view each
-#: (antoalli/L2G's log), about 98k views.
-ORIGINAL_VIEWS = 98_000
-CELLS = [(m, p) for m in ("simulation_success", "rule_based_success", "coverage") for p in (10, 100)]
-SHORT = {"simulation_success": "sim", "rule_based_success": "rule", "coverage": "cov"}
 
 
 #: What ``--set`` may change: how a run is trained and built, and how its DeCo is built
 #: and pretrained.  The schedule is the budget's; the data and the evaluation are the
 #: benchmark's own.
 OPTION_GROUPS = ("train.", "l2g.", "gpnet.", "pretrain.")
-#: pretrain. keys that a trained model's encoder records (its config's encoder_kwargs)
-ENCODER_OPTIONS = {"pretrain.deco_local_conv": "local_conv", "pretrain.deco_dynamic_graph": "dynamic_graph"}
 FIXED_OPTIONS = ("train.epochs", "train.lr_halve_every", "train.l2g_runs", "train.gpnet_runs")
 _SAFE_VALUE = re.compile(r"[A-Za-z0-9_.+-]+")
 
@@ -100,54 +98,22 @@ def budget_params(params_file: str | Path, benchmark: str, budget: int, options:
         raise ConfigError(f"a budget is a whole multiple of the default training, >= 1; got {budget}")
     check_options(options)
     params = load_params(params_file, scale="default", seed=seed, overrides={"benchmark": benchmark, **options})
-    train = dataclasses.replace(params.train, epochs=params.train.epochs * budget,
-                                lr_halve_every=params.train.lr_halve_every * budget)
-    return dataclasses.replace(params, train=train)
+    return curve.budget_params(params, budget)
 
 
 def curve_row(params: Params, study: Study, run: str, budget: int, options: dict) -> dict:
-    """One point of the curve from a variant's (or the pipeline's) training and test CSVs."""
-    method = params.train.configurations[run]["method"]
-    history = pd.read_csv(study.training_csv(method, run, params.seed))
-    per_view = pd.read_csv(study.evaluation_csv(run, params.seed, "test"))
-    summary = metrics.summarize(per_view)
-    last = history.iloc[-1]
-    row = {"run": run, "name": run_name(params.train.configurations[run]),
-           "options": ",".join(f"{k}={v}" for k, v in sorted(options.items())),
-           "budget": budget, "seed": params.seed, "epochs": len(history),
-           "train_views": len(history) * params.train.views_per_epoch,
-           "train_minutes": round(history["seconds"].sum() / 60, 1),
-           "final_train_total": last["train_total"]}
-    for column in ("train_centre", "train_bce", "train_grasp", "train_offset"):
-        if column in history:
-            row[f"final_{column}"] = last[column]
-    for metric, p in CELLS:
-        row[f"{SHORT[metric]}_top{p}"] = round(100 * summary.loc[metric, f"top{p}"], 2)
-    return row
+    """One point of the curve from a variant's (or the pipeline's) training and test CSVs:
+    :func:`l2g.curve.curve_row` with the point's options."""
+    row = curve.curve_row(params, study, run, budget)
+    options = ",".join(f"{k}={v}" for k, v in sorted(options.items()))
+    return {"run": row.pop("run"), "name": row.pop("name"), "options": options, **row}
 
 
 def check_trained(params: Params, method: str, history: pd.DataFrame, model_config: dict,
                   options: dict, where: Path) -> None:
     """Refuse a finished training that is not this point's: another number of epochs,
     another first learning rate, or a model option other than asked (``ConfigError``)."""
-    from l2g.train import epochs_factor
-
-    epochs = params.train.epochs * epochs_factor(params, method)
-    problems = []
-    if len(history) != epochs:
-        problems.append(f"{len(history)} epochs, not {epochs}")
-    if "lr" in history and not np.isclose(history["lr"].iloc[0], params.train.lr):
-        problems.append(f"learning rate {history['lr'].iloc[0]:g}, not {params.train.lr:g}")
-    encoder_config = model_config.get("encoder_kwargs") or {}
-    for key, value in options.items():
-        group, _, field = key.partition(".")
-        if group == method and field in model_config and model_config[field] != value:
-            problems.append(f"{field} {model_config[field]!r}, not {value!r}")
-        if key in ENCODER_OPTIONS and encoder_config.get(ENCODER_OPTIONS[key], value) != value:
-            problems.append(f"DeCo's {ENCODER_OPTIONS[key]} {encoder_config[ENCODER_OPTIONS[key]]!r}, not {value!r}")
-    if problems:
-        raise ConfigError(f"{where} was trained otherwise ({'; '.join(problems)}): params.yaml has changed "
-                          "since; move that folder aside to train this point again")
+    curve.check_trained(params, method, history, model_config, where, keys=list(options))
 
 
 def pretrained_encoder(params_file: str | Path, benchmark: str, options: dict, root: str | Path = ".") -> Path:
@@ -247,64 +213,6 @@ def update_table(path: Path, rows: list[dict]) -> pd.DataFrame:
     with atomic.atomic_path(path) as tmp:
         merged.to_csv(tmp, index=False, float_format="%.5g")
     return merged
-
-
-def option_label(options: str) -> str:
-    """A curve's legend words for its options: ``l2g.init=kaiming,...`` -> ``init kaiming, ...``
-    (values are single words: check_options allows no commas in them)."""
-    return ", ".join(f"{key.rpartition('.')[2]} {value}" for key, _, value in
-                     (item.partition("=") for item in options.split(",") if item))
-
-
-def plot_curve(table: pd.DataFrame, thesis: dict[str, dict] | None = None):
-    """Simulation success at top 10 % and 100 % against training views, one line per run
-    and option set (the mean over its seeds; each seed a dot where a point has several);
-    the thesis' value (trained on ~98k views) as a dashed level per run."""
-    import matplotlib.pyplot as plt
-
-    thesis = thesis or {}
-    curves = list(table.groupby(["run", "name", "options"], sort=True))
-    levels = [(run, name) for run, name in dict.fromkeys(zip(table["run"], table["name"])) if run in thesis]
-    legend_height = 0.2 * (len(curves) + len(levels) + 1)     # inches, one line per label under the plots
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4 + legend_height), sharey=True)
-    for ax, p in zip(axes, (10, 100)):
-        for i, ((run, name, options), g) in enumerate(curves):
-            mean = g.groupby("train_views")[f"sim_top{p}"].mean().sort_index()
-            label = name + (f" ({option_label(options)})" if options else "")
-            ax.plot(mean.index, mean.values, marker="o", color=f"C{i}", label=label)
-            if g["train_views"].duplicated().any():       # several seeds somewhere: show each one
-                ax.scatter(g["train_views"], g[f"sim_top{p}"], s=12, color=f"C{i}", alpha=0.5, zorder=3)
-        for j, (run, name) in enumerate(levels):
-            ax.axhline(thesis[run][p], color="k", linestyle=("--", "-.", (0, (5, 1)))[j % 3], linewidth=1,
-                       label=f"the thesis: {name} ({thesis[run][10]:.1f} / {thesis[run][100]:.1f} %)")
-        ax.axvline(ORIGINAL_VIEWS, color="0.5", linestyle=":", linewidth=1)
-        ax.text(ORIGINAL_VIEWS, ax.get_ylim()[0], " the original L2G's\n training", fontsize=7, color="0.4",
-                va="bottom", ha="right")
-        ax.set_xscale("log")
-        ax.set_xlim(min(500, table["train_views"].min() / 2), max(2 * ORIGINAL_VIEWS, table["train_views"].max() * 2))
-        ax.xaxis.set_major_formatter(lambda v, _: f"{v / 1000:g}k")
-        ax.set_xlabel("training views seen (log scale)")
-        ax.set_title(f"top {p} % of grasps", fontsize=10)
-        ax.grid(alpha=0.3)
-    axes[0].set_ylabel("simulation success (%)")
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=1, fontsize=8, frameon=False)
-    seeds = table.groupby(["run", "options", "train_views"]).size()
-    fig.suptitle("Simulation success against training views (" + (
-        "one seed per point" if seeds.max() == 1 else
-        f"lines: the mean of {seeds.min()}-{seeds.max()} seeds per point; dots: each seed") + ")", fontsize=11)
-    fig.tight_layout(rect=(0, legend_height / (4 + legend_height), 1, 1))
-    return fig
-
-
-def thesis_values(table_5_1: Path) -> dict[str, dict]:
-    """The thesis' simulation success per run id, in percent, {run: {10: v, 100: v}}, from
-    the benchmark's report (its table_5_1.csv); {} before the report is built."""
-    if not table_5_1.is_file():
-        return {}
-    t = pd.read_csv(table_5_1)
-    t = t[(t["metric"] == "simulation_success") & (t["source"] == "thesis")]
-    return {r.run_id: {10: 100 * r.top10, 100: 100 * r.top100} for r in t.itertuples()}
 
 
 def _parse_set(items: list[str]) -> dict:
