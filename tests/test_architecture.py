@@ -28,7 +28,7 @@ LAYERS = [
     ("scoring and drawing", ("l2g.metrics", "l2g.viz")),
     ("training", ("l2g.train", "l2g.pretraining", "l2g.release")),
     ("evaluation", ("l2g.evaluate", "l2g.inference")),
-    ("analysis", ("l2g.diagnostics", "l2g.learning_curve", "l2g.claims")),
+    ("analysis", ("l2g.diagnostics", "l2g.curve", "l2g.learning_curve", "l2g.claims")),
     ("report", ("l2g.report", "l2g.readme", "l2g.headline")),
     ("entry points", ("l2g.cli", "l2g.__main__", "l2g.pipeline")),
 ]

@@ -262,15 +262,48 @@ def _verdict(sides: list[str], rule: str) -> str:
     return "holds" if above > n / 2 else "does not hold" if below >= n / 2 else "inconclusive"
 
 
+def check_learning_curve(repo: Path, params, log: str) -> None:
+    """The smoke repro's learning curve: the study's runs as budget 1 (the same numbers as
+    Table 5.1's), each curve point trained for its budget on the study's schedule shape."""
+    from l2g.curve import budget_params, points, point_study
+
+    study = Study.of(params, repo)
+    curve = pd.read_csv(study.reports / "learning_curve.csv")
+    assert params.curve.budgets, "the smoke repro trains no curve point"
+    expected = points(params)
+    assert sorted(zip(curve["run"], curve["budget"], curve["seed"])) == sorted(expected)
+    assert "stage 09_learning_curve: done in" in log
+    t51 = pd.read_csv(study.reports / "table_5_1.csv")
+    for row in curve.itertuples():
+        p = budget_params(params, row.budget)
+        method = p.train.configurations[row.run]["method"]
+        history = pd.read_csv(point_study(p, row.budget, repo).training_csv(method, row.run, row.seed))
+        factor = p.l2g.epochs_factor if method == "l2g" else 1
+        assert row.epochs == len(history) == p.train.epochs * factor, row
+        assert row.train_views == row.epochs * p.train.views_per_epoch
+        assert row.final_train_total == pytest.approx(history["train_total"].iloc[-1], rel=1e-4)
+        halve = p.train.lr_halve_every * factor
+        lr = p.train.lr * 0.5 ** ((history["epoch"] - 1) // halve)
+        assert np.allclose(history["lr"], lr), (row.run, row.budget)
+        if row.budget == 1:     # one configuration, one number: Table 5.1's (seed 0, the only one)
+            ours = _ours(t51, run_id=row.run).loc["simulation_success", "top10"]
+            assert row.sim_top10 == pytest.approx(100 * ours, abs=0.011), row.run
+        else:
+            name = "03_l2g_training" if method == "l2g" else "04_gpnet_training"
+            assert f"stage {name}_{row.run}_x{row.budget}_seed{row.seed}: done in" in log
+            assert f" | {row.run} x{row.budget} seed {row.seed}: " in log
+    assert (study.reports / "learning_curve.png").stat().st_size > 10_000
+
+
 @pytest.mark.slow
-def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path):
+def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path, smoke_params):
     from l2g.report import study_runs
 
     repo = tmp_path / "study"
     repo.mkdir()
     _copy_repository(repo)
     params_file = repo / "params.yaml"
-    params_file.write_text(params_file.read_text().replace("scale: default", "scale: smoke", 1))
+    params_file.write_text(smoke_params(params_file.read_text()))   # the smoke scale, a budget-2 curve point
     env = {**os.environ, "PYTHONPATH": str(repo / "src"),
            "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     git = ["git", "-c", "user.email=ci@l2g", "-c", "user.name=ci"]
@@ -356,6 +389,8 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path):
     assert (figures / "figure_5_1_l2g_deco.html").stat().st_size > 100_000
     if find_chromium() is not None:
         assert foreground_fraction(figures / "figure_5_1_l2g_deco.png") >= 0.08
+
+    check_learning_curve(repo, params, log)
 
     # Nothing changed: the second repro runs no stage, even where Python has written its
     # bytecode caches into the src/ folders the stages depend on (.dvcignore).
