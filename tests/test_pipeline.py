@@ -36,7 +36,7 @@ def test_notebook_is_its_own_clean_source(path):
 
 
 @pytest.mark.parametrize("name", ["01_data_preparation", "02_deco_pretraining", "03_l2g_training",
-                                  "04_gpnet_training"])
+                                  "04_gpnet_training", "09_learning_curve"])
 def test_stage_notebook_ends_on_its_summary_line(name):
     last = [c for c in nbformat.read(ROOT / "notebooks" / f"{name}.ipynb", as_version=4).cells
             if c.cell_type == "code"][-1]

@@ -16,9 +16,12 @@ where ``<key>`` is ``<run>_seed<k>``: the run's id (a key of ``train.configurati
 and the seed it was trained and evaluated with (one of params.yaml's ``seeds``).
 dvc.yaml spells the same paths; tests/test_study.py checks that the two agree.
 
-Experiments outside the pipeline (``l2g.learning_curve``: other training budgets, other
-model options) keep their models, predictions and reports in a ``variants/<name>/``
-folder of the same three places, and share the benchmark's data and pretrained encoder.
+Variants of the study keep their models, predictions and reports in a
+``variants/<name>/`` folder of the same three places, and share the benchmark's data and
+pretrained encoder: the learning curve's points of budget ``m`` (dvc.yaml's
+``*_curve_*`` stages, :mod:`l2g.curve`) in ``variants/x<m>/``, and the experiments
+outside the pipeline (``l2g.learning_curve``: other model options) in folders named by
+their options.
 """
 from __future__ import annotations
 
