@@ -4,6 +4,7 @@ The fixture holds 8 of GPNet's training objects as GPNet-simulator ships them an
 grasps labelled by GPNet's unmodified simulator at its protocol pose (contact
 midpoint + 15 mm along the gripper z).  The project itself never needs it.
 """
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FIXTURE = ROOT.parent / "shared" / "fixtures" / "gpnet_sim"
+FIXTURE = Path(os.environ.get("L2G_SHARED", ROOT.parent / "shared")) / "fixtures" / "gpnet_sim"
 pytestmark = pytest.mark.skipif(not (FIXTURE / "grasps.npz").is_file(),
                                 reason=f"GPNet-simulator fixture not found at {FIXTURE}")
 

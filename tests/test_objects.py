@@ -1,4 +1,5 @@
 """Tests of l2g.objects: procedural meshes, the benchmark catalog, writing and loading."""
+import os
 from collections import Counter
 from pathlib import Path
 
@@ -301,7 +302,7 @@ def test_loader_errors(tmp_path):
 # --------------------------------------------------------------------------- real objects
 # Copies of GPNet-simulator's gpnet_data/ and pybullet-object-models' ycb_objects/, kept
 # beside the repository (not part of it): skipped where they are absent.
-DATASETS = Path(__file__).resolve().parents[1] / ".." / "shared" / "datasets"
+DATASETS = Path(os.environ.get("L2G_SHARED", Path(__file__).resolve().parents[2] / "shared")) / "datasets"
 GPNET, YCB = DATASETS / "gpnet_objects", DATASETS / "ycb_objects"
 needs_gpnet = pytest.mark.skipif(not (GPNET / "urdf").is_dir(), reason=f"no copy of GPNet's objects at {GPNET}")
 needs_ycb = pytest.mark.skipif(not YCB.is_dir(), reason=f"no copy of pybullet-object-models' YCB objects at {YCB}")

@@ -3,6 +3,7 @@ repeated prepare writes the bytes a fresh one writes, reusing no stale work."""
 import hashlib
 import importlib.util
 import json
+import os
 import shutil
 from dataclasses import replace
 from pathlib import Path
@@ -57,7 +58,7 @@ def test_same_seed_same_files_and_readable(tmp_path):
 
 # Copies of GPNet-simulator's gpnet_data/ and pybullet-object-models' ycb_objects/ beside
 # the repository (not part of it): the test is skipped where they are absent.
-DATASETS = ROOT / ".." / "shared" / "datasets"
+DATASETS = Path(os.environ.get("L2G_SHARED", ROOT.parent / "shared")) / "datasets"
 GPNET, YCB = DATASETS / "gpnet_objects", DATASETS / "ycb_objects"
 
 

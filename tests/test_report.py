@@ -1,5 +1,6 @@
 """The report: the thesis' numbers, tables in the thesis' shape, claims, metrics.json."""
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ from l2g.study import Study
 COUNT_COLUMNS, PERCENT_COLUMNS = list(COUNTS), list(TOPS)
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared" / "published" / "thesis_tables.csv"
+SHARED = Path(os.environ.get("L2G_SHARED", ROOT.parent / "shared")) / "published" / "thesis_tables.csv"
 
 
 @pytest.mark.skipif(not SHARED.is_file(), reason=f"{SHARED} not available")

@@ -1,4 +1,5 @@
 """`l2g gpnet-splits`: GPNet's train / test split written into a gpnet_data/ folder."""
+import os
 from pathlib import Path
 
 import pytest
@@ -7,7 +8,7 @@ from l2g.cli import main
 from l2g.objects.splits import gpnet_test_shapes, write_gpnet_splits
 
 ROOT = Path(__file__).resolve().parents[1]
-GPNET = ROOT / ".." / "shared" / "datasets" / "gpnet_objects"
+GPNET = Path(os.environ.get("L2G_SHARED", ROOT.parent / "shared")) / "datasets" / "gpnet_objects"
 
 
 def _folder(tmp_path, shapes):
