@@ -1,4 +1,6 @@
 """Claims and their verdicts on synthetic per-object results whose answer is known."""
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -136,6 +138,20 @@ def test_speed_claim(slow, expected):
     assert q.low <= q.estimate <= q.high and q.threshold == 20
 
 
+
+def test_speed_claim_names_its_methods_and_resamples_with_its_seed_and_n_boot():
+    rng = np.random.default_rng(5)
+    fast = pd.Series(rng.uniform(0.5, 1.5, len(SHAPES)), index=SHAPES)
+    slow = pd.Series(rng.uniform(10.0, 40.0, len(SHAPES)), index=SHAPES)
+    claim = C.faster(("L2G", fast), ("GPNet", slow), seed=3, n_boot=300)
+    q = claim.quantities[0]
+    assert (claim.key, claim.rule, claim.unit) == ("speed", "every", "x")
+    assert q.label == "mean time GPNet / mean time L2G"
+    assert claim.text == ("L2G is dozens of times faster than GPNet (read as: at least 20x, "
+                          "ratio of the mean per-object inference times)")
+    assert (q.estimate, q.low, q.high) == C.paired_ratio(slow, fast, 3, 300)
+    assert (q.low, q.high) != C.paired_ratio(slow, fast, 3)[1:]          # n_boot is used
+
 def test_thesis_verdict_from_the_published_values():
     thesis = {(lab, m, c): v for lab, v in (("A", 0.6), ("B", 0.5)) for m in METRICS for c in PERCENT_COLUMNS}
     claim = C.outperforms("t", "t", "every", ("A", BASE), {"B": BASE}, seed=0, thesis=thesis)
@@ -215,7 +231,7 @@ def test_one_seed_is_bit_identical_to_the_objects_only_bootstrap(seed_column, bo
 def test_one_seed_decision_rule_is_unchanged_and_several_seeds_say_so():
     # Guards against the report printing the objects-only rule for runs of several seeds
     # (or the one-seed text changing).
-    assert C.decision_rule(1) == C.DECISION_RULE
+    assert C.decision_rule(1) == C.DECISION_RULE == C.decision_rule()      # one seed by default
     assert "over the test objects (2000 resamples" in C.DECISION_RULE and "seeds" not in C.DECISION_RULE
     assert "over the 3 training seeds and the test objects" in C.decision_rule(3)
 
@@ -320,6 +336,30 @@ def test_the_first_seeds_verdict_survives_the_claims_csv(tmp_path):
     assert back["k"].first_seed is None and back["s"].first_seed == (0, C.INCONCLUSIVE)
     assert back["s"].verdict == C.HOLDS
 
+
+
+def test_samples_to_decide_measures_gaps_from_the_threshold_and_never_below_one():
+    # a speed ratio 30 [5, 45] against 20x: the lower half-width 25 must shrink to the gap 10, (25/10)^2
+    ratio = C.Quantity("ratio", 30.0, 5.0, 45.0, threshold=20.0)
+    assert C.samples_to_decide(C.Claim("speed", "s", "every", [ratio])) == (6.25, C.HOLDS)
+    # most of 3: one above already (its growth is 1, not less), one above at 1.5x, one never
+    qs = [C.Quantity("a", 2.0, 1.0, 3.0), C.Quantity("b", 1.0, 1.0 - np.sqrt(1.5), 2.0),
+          C.Quantity("c", 0.0, -1.0, 1.0)]
+    assert C.samples_to_decide(C.Claim("m", "m", "most", qs)) == (pytest.approx(1.5), C.HOLDS)
+
+
+def test_the_claims_csv_keeps_every_field_and_the_claims_order(tmp_path):
+    speed = C.Claim("speed", "fast", "every", [C.Quantity("ratio", 30.0, 25.0, 35.0, 20.0, 128.0)], unit="x")
+    most = C.Claim("a_most", "most", "most", [C.Quantity("q0", 0.1, 0.05, 0.2, thesis=0.1),
+                                             C.Quantity("q1", -0.1, -0.2, 0.05, thesis=-0.1)])
+    table = C.claims_table([speed, most])
+    assert table["side"].tolist() == ["above", "above", "undecided"]
+    table.to_csv(tmp_path / "claims.csv", index=False)
+    back = C.claims_from_table(pd.read_csv(tmp_path / "claims.csv"))
+    assert [c.key for c in back] == ["speed", "a_most"]                  # the table's order, not sorted
+    for got, want in zip(back, (speed, most)):
+        assert (got.text, got.rule, got.unit, got.verdict) == (want.text, want.rule, want.unit, want.verdict)
+        assert [dataclasses.astuple(q) for q in got.quantities] == [dataclasses.astuple(q) for q in want.quantities]
 
 def test_compare_runs_script_reads_seeds_from_names_and_uses_the_claims_bootstrap(tmp_path, capsys, load_script):
     """scripts/compare_runs.py: A better than B by 20 points on every object is "above" at every

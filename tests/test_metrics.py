@@ -94,6 +94,20 @@ def test_filter_predictions_reorders_every_field_with_its_score_and_keeps_exactl
     np.testing.assert_array_equal(f["quaternions"], g["quaternions"][[3, 1, 0]])
 
 
+
+def test_filter_predictions_bounds_are_strict_ties_keep_their_order_and_other_fields_pass_through():
+    """A width of exactly 8.5 cm and a centre at z = 0 are dropped; equal scores keep the
+    predictions' order (stable sort: enough grasps that numpy's default sort would not);
+    a scalar, a 0-d array and an array of another length are returned as they are."""
+    n = 60
+    scores = np.repeat([0.6, 0.8, 0.7], n // 3)
+    g = {"scores": scores, "widths": np.full(n, 0.05), "centers": np.tile([0.0, 0, 0.01], (n, 1)),
+         "index": np.arange(n), "n_points": 1024, "seconds": np.array(0.25), "anchors": np.zeros((7, 3))}
+    g["widths"][0], g["centers"][1, 2] = 0.085, 0.0
+    f = M.filter_predictions(g)
+    assert f["index"].tolist() == [*range(20, 40), *range(40, 60), *range(2, 20)]
+    assert f["n_points"] == 1024 and f["seconds"] == 0.25 and f["anchors"].shape == (7, 3)
+
 def test_summarize_averages_views_then_shapes():
     rows = []
     for shape, values in (("a", [1.0, 0.0]), ("b", [1.0])):   # shape a: 0.5; shape b: 1.0
@@ -111,6 +125,14 @@ def test_precision_coverage_thresholds():
     assert pc["precision"].tolist() == [0.5, 1.0]
     assert pc["coverage"].tolist() == [1.0, 0.5]
 
+
+
+def test_precision_coverage_defaults_to_the_original_evaluator_s_21_thresholds():
+    views = [{"scores": np.array([0.9, 0.6]), "sim_success": np.array([True, False]),
+              "matches": np.array([[True, False], [False, True]])}]
+    pc = M.precision_coverage(views)
+    np.testing.assert_allclose(pc["threshold"], np.linspace(0.5, 1.0, 21))
+    assert pc["n"].tolist() == [2] * 5 + [1] * 12 + [0] * 4
 
 def test_precision_is_the_mean_over_views_and_objects_as_the_original_evaluator_averages():
     """Object a: 3 kept grasps, all failing; object b (two views): 1 succeeding each.  The
@@ -259,3 +281,9 @@ def test_view_metrics_follow_the_rotation_distance_they_are_given():
     for symmetric, expected in ((True, 1.0), (False, 0.0)):
         out = M.view_metrics(*args, symmetric=symmetric)
         assert out[("rule_based_success", 100)] == expected and out[("coverage", "k1")] == expected
+    assert M.view_metrics(*args)[("rule_based_success", 100)] == 1.0          # symmetric by default
+
+
+def test_view_metrics_without_simulator_verdicts_leave_simulation_success_out():
+    out = M.view_metrics(np.zeros((2, 3)), np.tile(IDENTITY, (2, 1)), None, np.zeros((1, 3)), IDENTITY[None])
+    assert np.isnan(out[("simulation_success", 100)]) and out[("rule_based_success", 100)] == 1.0
