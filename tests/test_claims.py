@@ -152,6 +152,45 @@ def test_speed_claim_names_its_methods_and_resamples_with_its_seed_and_n_boot():
     assert (q.estimate, q.low, q.high) == C.paired_ratio(slow, fast, 3, 300)
     assert (q.low, q.high) != C.paired_ratio(slow, fast, 3)[1:]          # n_boot is used
 
+
+def test_stability_claim_names_its_quantity_and_takes_the_thesis_drops_and_n_boot():
+    flat = per_view(lambda m, c, i: 0.8 + 0.01 * (i % 3))
+    dropping = per_view(lambda m, c, i: 0.8 - (0.3 + 0.02 * (i % 4) if c == "top100" else 0.0))
+    thesis = {("L2G", "simulation_success", "top10"): 0.9, ("L2G", "simulation_success", "top100"): 0.85,
+              ("GPNet", "simulation_success", "top10"): 0.8, ("GPNet", "simulation_success", "top100"): 0.6}
+    claim = C.more_stable(("L2G", flat), {"GPNet": dropping}, seed=0, thesis=thesis, n_boot=300)
+    q = claim.quantities[0]
+    assert claim.key == "stability" and claim.text == (
+        "L2G's simulation success stays more stable than GPNet's as lower-scored grasps are included "
+        "(its drop from top 10 % to top 100 % is smaller)")
+    assert q.label == "drop top 10 % -> top 100 % of GPNet - drop of L2G"
+    assert q.thesis == pytest.approx((0.8 - 0.6) - (0.9 - 0.85))
+    assert (q.estimate, q.low, q.high) == C.drop_difference(flat, dropping, 0, n_boot=300)
+    assert (q.low, q.high) != C.drop_difference(flat, dropping, 0)[1:]          # n_boot is used
+
+
+def test_outperforms_names_each_quantity_and_resamples_with_its_n_boot():
+    a = per_view(lambda m, c, i: 0.7 + 0.01 * (i % 4))
+    b = per_view(lambda m, c, i: 0.5 + 0.01 * (i % 3))
+    a["k10"], b["k10"] = a["top10"], b["top10"]
+    claim = C.outperforms("k", "A beats B", "every", ("A", a), {"B": b}, seed=1, columns=("top10", "k10"),
+                          n_boot=300)
+    assert claim.text == "A beats B"
+    assert [q.label for q in claim.quantities] == [f"A - B, {m.replace('_', ' ')}, {c}" for m in METRICS
+                                                   for c in ("top 10 %", "first 10")]
+    first = claim.quantities[0]
+    want = C.paired_difference(C.per_object(a, METRICS[0], "top10"), C.per_object(b, METRICS[0], "top10"), 1, 300)
+    assert (first.estimate, first.low, first.high) == want
+
+
+def test_per_object_is_sorted_by_shape_and_seed():
+    rows = pd.DataFrame({"shape": ["b", "a", "b", "a"], "view": [0, 0, 1, 1], "metric": "coverage",
+                         "top10": [1.0, 0.0, 0.5, 0.5]})
+    assert C.per_object(rows, "coverage", "top10").index.tolist() == ["a", "b"]
+    table = C.per_object(rows.assign(seed=[1, 1, 0, 0]), "coverage", "top10")
+    assert table.index.tolist() == [0, 1] and table.columns.tolist() == ["a", "b"]
+    assert table.loc[1].tolist() == [0.0, 1.0]
+
 def test_thesis_verdict_from_the_published_values():
     thesis = {(lab, m, c): v for lab, v in (("A", 0.6), ("B", 0.5)) for m in METRICS for c in PERCENT_COLUMNS}
     claim = C.outperforms("t", "t", "every", ("A", BASE), {"B": BASE}, seed=0, thesis=thesis)
