@@ -74,6 +74,17 @@ def test_anchor_cap_keeps_nearest_to_cloud():
     assert d_all[kept].max() <= d_all[~kept].min() + 1e-6
 
 
+
+def test_the_nearest_point_distance_looks_at_every_chunk_of_the_cloud():
+    """make_anchors' distance of each anchor to the cloud, chunked over the points: the
+    nearest point may lie in any chunk (here chunks of 2 points, the nearest ones last)."""
+    from l2g.models.gpnet.proposals import _chunked_min_dist
+    queries = torch.tensor([[0.0, 0, 0], [1.0, 0, 0]])
+    points = torch.tensor([[5.0, 0, 0]] * 8 + [[0.0, 0, 0.5], [1.0, 0.25, 0]])
+    got = _chunked_min_dist(queries, points, chunk=2)
+    torch.testing.assert_close(got, torch.cdist(queries, points).min(1).values)
+    torch.testing.assert_close(got, torch.tensor([0.5, 0.25]))
+
 def test_proposals_are_all_pairs_within_gate():
     rng = np.random.default_rng(2)
     pts = rng.uniform([-0.04, -0.04, 0.0], [0.04, 0.04, 0.08], (120, 3))
