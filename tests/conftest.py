@@ -20,18 +20,13 @@ def load_script():
     return load
 
 
-#: The learning curve of the smoke repro (tests/test_pipeline.py): one point of budget 2
-#: for one run of each method.  DVC builds the curve's matrices from params.yaml's
-#: top-level `curve` group as it stands (it resolves no scale, and `scales.<s>.curve` is
-#: refused), so the smoke repro sets it there, beside `scale: smoke`.
-SMOKE_CURVE_BUDGETS = "  budgets: [2]"
-
-
 def smoke_params_text(text: str) -> str:
-    """params.yaml's text as the smoke repro runs it: the smoke scale and its curve."""
+    """params.yaml's text as the smoke repro runs it: the smoke scale.  Its learning curve
+    is the study's runs alone (budget 1): a budget-2 point of each method would add about
+    3 min to the suite, which the curve's unit and dvc.yaml tests (tests/test_curve.py)
+    cover without training."""
     assert text.count("scale: default") >= 1 and text.count("\n  budgets: []") == 1, "params.yaml's layout changed"
-    text = text.replace("scale: default", "scale: smoke", 1)
-    return text.replace("\n  budgets: []", "\n" + SMOKE_CURVE_BUDGETS, 1)
+    return text.replace("scale: default", "scale: smoke", 1)
 
 
 @pytest.fixture

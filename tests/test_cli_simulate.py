@@ -21,6 +21,18 @@ def _run(*args):
                           capture_output=True, text=True, timeout=120)
 
 
+def _in_process(capsys, *args):
+    """``python -m l2g simulate ARGS`` run by l2g.cli.main here: its status and stderr."""
+    from l2g.cli import main
+
+    capsys.readouterr()
+    try:
+        code = main(["simulate", *map(str, args)])
+    except SystemExit as exc:          # argparse's own exits
+        code = exc.code
+    return subprocess.CompletedProcess(args, code, "", capsys.readouterr().err)
+
+
 def _assert_error(proc, *words):
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -101,7 +113,7 @@ def _bad_npz(d, name, **arrays):
     return path
 
 
-def test_bad_inputs(case):
+def test_bad_inputs(case, capsys):
     d, objects, centers, quats, widths, good = case
     obj = objects / "cuboid.obj"
     out = d / "never.npz"
@@ -130,8 +142,11 @@ def test_bad_inputs(case):
         (("--object", obj, "--grasps", good, "--out", out, "--workers", 0), ("workers",)),
         (("--object", obj, "--grasps", good), ("--out",)),
     ]
-    for args, words in checks:
-        _assert_error(_run(*args), *words)
+    # The first case as a user meets it (a process, its exit code and stderr); the rest
+    # through the same entry point in this process (a process each costs ~1.5 s).
+    _assert_error(_run(*checks[0][0]), *checks[0][1])
+    for args, words in checks[1:]:
+        _assert_error(_in_process(capsys, *args), *words)
     assert not out.exists()
 
 

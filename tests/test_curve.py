@@ -93,10 +93,10 @@ def _resolved_stages(tmp_path: Path, params_text: str) -> dict:
                 for name, s in stages.items()}
 
 
-def test_the_default_scale_trains_no_curve_point_and_the_smoke_repro_one_per_method(tmp_path, smoke_params):
+def test_the_default_and_smoke_scales_train_no_curve_point(tmp_path, smoke_params):
     """DVC accepts an empty matrix: the default curve.budgets [] makes no curve stage (the
-    default `dvc repro` trains nothing more), its curve the study's runs alone; the smoke
-    repro's params give a budget-2 point of one L2G and one GPNet run."""
+    default `dvc repro` trains nothing more), its curve the study's runs alone; so does the
+    smoke repro's."""
     default = load_params(PARAMS)
     assert default.scale == "default" and default.curve.budgets == []
     assert C.points(default) == [(run, 1, 0) for run in [*default.curve.l2g_runs, *default.curve.gpnet_runs]]
@@ -106,7 +106,7 @@ def test_the_default_scale_trains_no_curve_point_and_the_smoke_repro_one_per_met
     smoke_file = tmp_path / "smoke.yaml"
     smoke_file.write_text(smoke_params(PARAMS.read_text()))
     smoke = load_params(smoke_file)
-    assert smoke.scale == "smoke" and smoke.curve.budgets == [2] and smoke.curve.seeds == [0]
+    assert smoke.scale == "smoke" and smoke.curve.budgets == [] and smoke.curve.seeds == [0]
     assert (smoke.curve.l2g_runs, smoke.curve.gpnet_runs) == (["l2g_deco"], ["gpnet_pointnet2"])
     assert smoke.train.epochs == load_params(PARAMS, scale="smoke").train.epochs      # the smoke scale's own
 
