@@ -465,7 +465,7 @@ stages:
     # output, which no other stage may write into.  DVC has no per-point deps in a stage
     # without a matrix: it depends on the folders the points are in (the study's train/
     # and eval/, and variants/, which must exist: each benchmark's holds a README).  A
-    # point is refused where it is unfinished (no predictions .npz, which the evaluation
+    # point is refused where it is unfinished (no per-view CSV, which the evaluation
     # writes last) or its history is not its budget's.
     cmd: python -m l2g.pipeline notebooks/09_learning_curve.ipynb 09_learning_curve --out reports/${benchmark}/notebooks
     deps:

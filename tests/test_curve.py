@@ -166,9 +166,9 @@ def test_each_point_is_a_stage_of_its_own_and_the_gather_follows_all_of_them(tmp
 
 # --------------------------------------------------------------------- the gather
 def _write_point(study: Study, method: str, run: str, seed: int, epochs: int, success: float, lr: float,
-                 losses: list[float] | None = None, predictions: bool = True) -> None:
-    """A finished point's files: its training history, its per-view test CSV and (written
-    last by the evaluation) its predictions."""
+                 losses: list[float] | None = None, evaluated: bool = True) -> None:
+    """A point's committed files: its training history and (written last by a finished
+    evaluation) its per-view test CSV."""
     losses = losses or [1.0] * epochs
     history = pd.DataFrame({"epoch": range(1, epochs + 1), "lr": lr, "seconds": 6.0,
                             "train_total": losses, "train_bce": [v / 2 for v in losses]})
@@ -176,13 +176,12 @@ def _write_point(study: Study, method: str, run: str, seed: int, epochs: int, su
                               "top50": success, "top100": success / 2}
                              for s in ("a", "b") for v in (0, 1)
                              for m in ("rule_based_success", "simulation_success", "coverage")])
-    for path, frame in ((study.training_csv(method, run, seed), history),
-                        (study.evaluation_csv(run, seed, "test"), per_view)):
+    files = [(study.training_csv(method, run, seed), history)]
+    if evaluated:
+        files.append((study.evaluation_csv(run, seed, "test"), per_view))
+    for path, frame in files:
         path.parent.mkdir(parents=True, exist_ok=True)
         frame.to_csv(path, index=False)
-    if predictions:
-        study.predictions(run, seed, "test").parent.mkdir(parents=True, exist_ok=True)
-        study.predictions(run, seed, "test").write_bytes(b"npz")
 
 
 def _curve_params(**curve):
@@ -285,21 +284,20 @@ def test_the_reported_losses_are_the_last_epochs(tmp_path):
 
 
 def test_an_interrupted_evaluation_never_counts_as_finished(tmp_path):
-    """The evaluation writes its per-view CSV before its predictions (.npz): a point with the
-    CSV and no predictions stopped mid-way, and is refused, never gathered."""
+    """The evaluation writes its per-view CSV last (tests/test_evaluate.py): a point with its
+    training and no per-view CSV stopped mid-way, and is refused, never gathered."""
     params = _curve_params(seeds=[0])
     _write_curve(tmp_path, params, {(1, 0): 0.4})
     x2 = C.point_study(params, 2, tmp_path)
-    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 2), 0.6, params.train.lr, predictions=False)
-    npz = x2.predictions("l2g_deco", 0, "test")
+    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 2), 0.6, params.train.lr, evaluated=False)
+    per_view = x2.evaluation_csv("l2g_deco", 0, "test")
     with pytest.raises(FileNotFoundError, match="x2 seed 0 is not finished") as info:
         C.write_curve(params, tmp_path)
-    assert str(npz) in str(info.value) and "\n" not in str(info.value)
+    assert str(per_view) in str(info.value) and "\n" not in str(info.value)
     assert not C.csv_path(params, tmp_path).exists()            # nothing half-gathered is written
     # the study's own run, interrupted the same way, is refused too
-    C.point_study(params, 1, tmp_path).predictions("l2g_deco", 0, "test").unlink()
-    npz.parent.mkdir(parents=True, exist_ok=True)
-    npz.write_bytes(b"npz")
+    C.point_study(params, 1, tmp_path).evaluation_csv("l2g_deco", 0, "test").unlink()
+    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 2), 0.6, params.train.lr)
     with pytest.raises(FileNotFoundError, match="x1 seed 0 is not finished"):
         C.gather(params, tmp_path)
 

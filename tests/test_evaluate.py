@@ -1,5 +1,7 @@
 """The evaluation path (l2g.evaluate) on cases whose answer is known: real simulator
 verdicts written back to the right records, and the per-view rows scored from them."""
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -143,3 +145,42 @@ def test_timing_interleaves_the_runs_and_averages_the_rounds(monkeypatch):
     Data.test_shapes = []
     with pytest.raises(ValueError, match="no test view to time"):
         E.time_runs(params, [a, b], Study("unused"), progress=False)
+
+
+def test_an_evaluation_writes_its_per_view_csv_last(tmp_path, monkeypatch):
+    """The per-view CSV (committed; the learning curve and the report read it) is written
+    after every other output, so an evaluation interrupted before its end leaves none, and
+    nothing downstream reads it as finished."""
+    import l2g.train
+    from l2g.config import load_params
+    from l2g.study import Study
+
+    params = load_params(Path(__file__).resolve().parents[1] / "params.yaml", scale="smoke")
+    study = Study(params.benchmark, tmp_path)
+
+    class Data:
+        test_shapes, shift_shapes, root = ["a"], ["a"], tmp_path
+
+    per_view = pd.DataFrame({"shape": ["a"], "view": [0], "metric": ["simulation_success"], "top10": [1.0]})
+    monkeypatch.setattr(E, "GPNetData", lambda root: Data())
+    monkeypatch.setattr(l2g.train, "load_model", lambda path: (None, {}))
+    monkeypatch.setattr(E, "simulated_predictions", lambda *a, **k: ([], []))
+    monkeypatch.setattr(E, "score_records", lambda records, data: (per_view, pd.DataFrame({"threshold": [0.5]})))
+    monkeypatch.setattr(E, "protocol_rows", lambda *a, **k: [])
+    monkeypatch.setattr(E, "with_nms", lambda records: records)
+    monkeypatch.setattr(E.metrics, "summarize", lambda frame: frame)
+
+    def interrupted(records, path):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(E, "save_records", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        E.evaluate_run(params, "l2g_deco", "test", study, progress=False)
+    assert study.evaluation_csv("l2g_deco", params.seed, "test", "precision").is_file()   # written before it
+    assert not study.evaluation_csv("l2g_deco", params.seed, "test").exists()
+
+    def saved(records, path):
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_bytes(b"npz")
+    monkeypatch.setattr(E, "save_records", saved)
+    E.evaluate_run(params, "l2g_deco", "test", study, progress=False)
+    assert study.evaluation_csv("l2g_deco", params.seed, "test").is_file()

@@ -15,7 +15,7 @@ number).  The ``learning_curve`` stage (notebook 09) gathers every point
 ``reports/<benchmark>/learning_curve.png`` (:func:`write_curve`).
 
 A point is gathered only when it is finished and is the one asked for: its evaluation's
-predictions (``.npz``, which :func:`l2g.evaluate.evaluate_run` writes last) exist, and its
+per-view CSV (which :func:`l2g.evaluate.evaluate_run` writes last, and git keeps) exists, and its
 training history has the budget's number of epochs and first learning rate
 (:func:`check_history`); a stage notebook also refuses a trained model whose options are
 not params.yaml's (:func:`check_trained`).
@@ -150,16 +150,15 @@ def points(params: Params) -> list[tuple[str, int, int]]:
 
 def gather(params: Params, root: str | Path = ".") -> pd.DataFrame:
     """The curve's table: a row per run, budget and seed of params.yaml's ``curve`` (the
-    study's own runs as budget 1), each from its own files.  A point whose evaluation did
-    not finish (no predictions file, which the evaluation writes last) or whose training
-    is not its budget's is refused, never read."""
+    study's own runs as budget 1), each from its own committed files.  A point whose
+    evaluation did not finish (no per-view CSV, which the evaluation writes last) or whose
+    training is not its budget's is refused, never read."""
     rows = []
     for run, budget, seed in points(params):
         p = budget_params(dataclasses.replace(params, seed=seed), budget)
         study = point_study(p, budget, root)
         method = p.train.configurations[run]["method"]
-        predictions = study.predictions(run, seed, "test")
-        needed = [study.training_csv(method, run, seed), study.evaluation_csv(run, seed, "test"), predictions]
+        needed = [study.training_csv(method, run, seed), study.evaluation_csv(run, seed, "test")]
         missing = [str(path) for path in needed if not path.is_file()]
         if missing:
             raise FileNotFoundError(f"learning curve: {run} x{budget} seed {seed} is not finished "

@@ -244,8 +244,9 @@ def simulated_predictions(model, gpnet: bool, data: GPNetData, shapes: list[str]
 def evaluate_run(params, run: str, split: str, study, progress: bool = True):
     """Evaluate one trained configuration, its model of seed ``params.seed``, on a split
     ("test" or "shift") of the benchmark ``study`` (:class:`l2g.study.Study`); writes the
-    per-view CSV, the precision and protocol CSVs (test split) and the predictions' .npz
-    (``study.evaluation_csv``, ``study.predictions``).  Returns (summary, per-view rows,
+    precision and protocol CSVs (test split), the predictions' .npz and, last, the per-view
+    CSV (``study.evaluation_csv``, ``study.predictions``): a committed file that says the
+    evaluation finished, where the .npz stays in DVC's cache.  Returns (summary, per-view rows,
     precision-coverage)."""
     from l2g.train import load_model
 
@@ -263,7 +264,6 @@ def evaluate_run(params, run: str, split: str, study, progress: bool = True):
                                                 e.workers, progress, simulation=params.simulation)
     per_view, precision = score_records(records, data)
     csv = lambda kind=None: study.evaluation_csv(run, params.seed, split, kind)  # noqa: E731
-    _write_csv(per_view, csv())
     if split == "test":
         _write_csv(precision, csv("precision"))
         rows = protocol_rows(records, data, "headline") + protocol_rows(records, data, "symmetric_rotation", True)
@@ -276,6 +276,7 @@ def evaluate_run(params, run: str, split: str, study, progress: bool = True):
             rows += protocol_rows(records, data, "midpoint_vs_pose", pred_offset=0.0)
         _write_csv(pd.DataFrame(rows), csv("protocols"))
     save_records(records, study.predictions(run, params.seed, split))
+    _write_csv(per_view, csv())     # last: where the per-view CSV is, the evaluation finished
     return metrics.summarize(per_view), per_view, precision
 
 

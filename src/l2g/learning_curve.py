@@ -175,7 +175,8 @@ def run_point(params_file: str | Path, benchmark: str, run: str, budget: int, op
                                 f"benchmark: {benchmark})")
     model_path = study.model(run, seed)
     csv = study.training_csv(method, run, seed)
-    done = model_path.is_file() and csv.is_file() and study.predictions(run, seed, "test").is_file()
+    evaluated = study.evaluation_csv(run, seed, "test")      # written last by the evaluation
+    done = model_path.is_file() and csv.is_file() and evaluated.is_file()
     if not study.variant and not done:     # the pipeline's own files are DVC's to write
         raise FileNotFoundError(f"{model_path}, its training CSV or its test evaluation is missing: run "
                                 f"`dvc repro` with benchmark: {benchmark} first")
@@ -194,8 +195,8 @@ def run_point(params_file: str | Path, benchmark: str, run: str, budget: int, op
     if not csv.is_file():
         with atomic.atomic_path(csv) as tmp:
             history.to_csv(tmp, index=False, float_format="%.5g")
-    # The evaluation writes its .npz last: without it, it did not finish.
-    if not study.predictions(run, seed, "test").is_file():
+    # The evaluation writes its per-view CSV last: without it, it did not finish.
+    if not evaluated.is_file():
         print(f"evaluating {run} x{budget} on the test split", flush=True)
         evaluate_run(params, run, "test", study, progress=progress)
     return curve_row(params, study, run, budget, options)
