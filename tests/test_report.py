@@ -124,11 +124,13 @@ def evaluated(tmp_path, monkeypatch):
     return tmp_path, LEVELS
 
 
-def _params(tmp_path, **train):
-    """The smoke params with other `train.*` lists (e.g. l2g_runs=[...])."""
+def _params(tmp_path, curve: dict | None = None, **train):
+    """The smoke params with other `train.*` lists (e.g. l2g_runs=[...]) and `curve.*` ones."""
     text = (ROOT / "params.yaml").read_text()
-    for key, runs in train.items():
-        text = text.replace(f"  {key}: [", f"  {key}: [{', '.join(runs)}]  # was: [", 1)
+    for group, lists in (("train", train), ("curve", curve or {})):
+        for key, runs in lists.items():
+            at = text.index(f"\n{group}:")       # within its own group: curve: lists runs too
+            text = text[:at] + text[at:].replace(f"  {key}: [", f"  {key}: [{', '.join(runs)}]  # was: [", 1)
     path = tmp_path / "params_test.yaml"
     path.write_text(text)
     return load_params(path, "smoke")
@@ -254,7 +256,7 @@ def test_several_seeds_are_read_together(evaluated):
 def test_the_headline_runs_must_be_listed(evaluated):
     tmp_path, _ = evaluated
     with pytest.raises(ValueError, match="train.gpnet_runs must list 'gpnet_pointnet2'"):
-        R.study_runs(_params(tmp_path, gpnet_runs=["gpnet_deco"]))
+        R.study_runs(_params(tmp_path, gpnet_runs=["gpnet_deco"], curve={"gpnet_runs": []}))
 
 
 def test_report_figures_one_per_table_and_per_run(evaluated):
