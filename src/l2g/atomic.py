@@ -43,6 +43,21 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     return Path(path)
 
 
+def write_csv(frame, path: str | os.PathLike, **to_csv) -> Path:
+    """``frame.to_csv(path, index=False, **to_csv)`` (a pandas DataFrame), atomically."""
+    with atomic_path(path) as tmp:
+        frame.to_csv(tmp, index=False, **to_csv)
+    return Path(path)
+
+
+def save_figure(fig, path: str | os.PathLike, **savefig) -> Path:
+    """``fig.savefig(path, **savefig)`` (a matplotlib figure), atomically; the format is
+    ``path``'s extension."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, **savefig)
+    return Path(path)
+
+
 def write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` (UTF-8, its line ends as given: ``\\n`` on every platform) to ``path``
     atomically; returns ``path``."""

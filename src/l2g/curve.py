@@ -245,12 +245,10 @@ def write_curve(params: Params, root: str | Path = ".") -> pd.DataFrame:
     import matplotlib.pyplot as plt
 
     table = gather(params, root).sort_values(KEY).reset_index(drop=True)
-    with atomic.atomic_path(csv_path(params, root)) as tmp:
-        table.to_csv(tmp, index=False, float_format="%.5g")
+    atomic.write_csv(table, csv_path(params, root), float_format="%.5g")
     fig = plot_curve(table, thesis_values(Study.of(params, root).reports / "table_5_1.csv"))
     try:
-        with atomic.atomic_path(figure_path(params, root)) as tmp:
-            fig.savefig(tmp, dpi=120, format="png")
+        atomic.save_figure(fig, figure_path(params, root), dpi=120, format="png")
     finally:
         plt.close(fig)
     return table

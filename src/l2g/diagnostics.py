@@ -375,8 +375,7 @@ def plot_diagnostics(errors_by_run: dict, path=None, bins: int = 40):
     fig.suptitle("Predicted grasps against the nearest good annotated grasp (dashed: median)", fontsize=10)
     fig.tight_layout()
     if path is not None:
-        with atomic.atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=110)
+        atomic.save_figure(fig, path, dpi=110)
     return fig
 
 
@@ -428,8 +427,7 @@ def main(argv: list[str] | None = None) -> int:
             errors = grasp_errors(load_predictions(path), data, progress=not args.no_progress, desc=name)
             summary = summarize_errors(errors, name)
             csv = args.out / f"{stem}.csv"
-            with atomic.atomic_path(csv) as tmp:
-                summary.to_csv(tmp, index=False, float_format="%.5g")
+            atomic.write_csv(summary, csv, float_format="%.5g")
             errors_by_run[name] = errors
             print(f"{summary_line(name, summary)} -> {csv}")
         png = args.out / "diagnostics.png"

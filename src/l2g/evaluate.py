@@ -265,7 +265,7 @@ def evaluate_run(params, run: str, split: str, study, progress: bool = True):
     per_view, precision = score_records(records, data)
     csv = lambda kind=None: study.evaluation_csv(run, params.seed, split, kind)  # noqa: E731
     if split == "test":
-        _write_csv(precision, csv("precision"))
+        atomic.write_csv(precision, csv("precision"), float_format="%.5g")
         rows = protocol_rows(records, data, "headline") + protocol_rows(records, data, "symmetric_rotation", True)
         if gpnet:
             rows += protocol_rows(without_nms(before_nms, records, object_dir, e.workers, progress,
@@ -274,15 +274,10 @@ def evaluate_run(params, run: str, split: str, study, progress: bool = True):
         else:
             rows += protocol_rows(with_nms(records), data, "with_gpnet_nms")
             rows += protocol_rows(records, data, "midpoint_vs_pose", pred_offset=0.0)
-        _write_csv(pd.DataFrame(rows), csv("protocols"))
+        atomic.write_csv(pd.DataFrame(rows), csv("protocols"), float_format="%.5g")
     save_records(records, study.predictions(run, params.seed, split))
-    _write_csv(per_view, csv())     # last: where the per-view CSV is, the evaluation finished
+    atomic.write_csv(per_view, csv(), float_format="%.5g")     # last: where the per-view CSV is, the evaluation finished
     return metrics.summarize(per_view), per_view, precision
-
-
-def _write_csv(frame: pd.DataFrame, path: Path) -> None:
-    with atomic.atomic_path(path) as tmp:
-        frame.to_csv(tmp, index=False, float_format="%.5g")
 
 
 def summary_line(run: str, split: str, per_view: pd.DataFrame, precision: pd.DataFrame) -> str:

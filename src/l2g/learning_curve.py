@@ -193,8 +193,7 @@ def run_point(params_file: str | Path, benchmark: str, run: str, budget: int, op
         _, history = run_configuration(params, run, study.data_root, encoder, model_path, progress=progress)
         print(f"trained in {time.perf_counter() - t0:.0f} s", flush=True)
     if not csv.is_file():
-        with atomic.atomic_path(csv) as tmp:
-            history.to_csv(tmp, index=False, float_format="%.5g")
+        atomic.write_csv(history, csv, float_format="%.5g")
     # The evaluation writes its per-view CSV last: without it, it did not finish.
     if not evaluated.is_file():
         print(f"evaluating {run} x{budget} on the test split", flush=True)
@@ -211,8 +210,7 @@ def update_table(path: Path, rows: list[dict]) -> pd.DataFrame:
     else:
         merged = new
     merged = merged.sort_values(KEY).reset_index(drop=True)
-    with atomic.atomic_path(path) as tmp:
-        merged.to_csv(tmp, index=False, float_format="%.5g")
+    atomic.write_csv(merged, path, float_format="%.5g")
     return merged
 
 
@@ -252,8 +250,7 @@ def main(argv=None) -> int:
         return 2
     reports = Study(benchmark).reports
     fig = plot_curve(table, thesis_values(reports / "table_5_1.csv"))
-    with atomic.atomic_path(reports / "learning_curve.png") as tmp:   # beside its CSV, outside the report's outputs
-        fig.savefig(tmp, dpi=120)
+    atomic.save_figure(fig, reports / "learning_curve.png", dpi=120)   # beside its CSV, outside the report's outputs
     cols = ["name", "options", "budget", "train_views", "train_minutes", "sim_top10", "sim_top100",
             "rule_top10", "cov_top100"]
     print(table[cols].to_string(index=False))

@@ -271,8 +271,7 @@ def matplotlib_preview(items: list[dict], png: str | Path, title: str) -> Path:
                     widths=it.get("widths"), colors=it.get("colors"), title=it.get("label", it["name"]))
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    with atomic.atomic_path(png) as tmp:
-        fig.savefig(tmp, dpi=90)
+    atomic.save_figure(fig, png, dpi=90)
     plt.close(fig)
     return Path(png)
 

@@ -620,6 +620,5 @@ def write_objects(specs, out_dir, density: float | None = None, decompose: bool 
                          extent_x=ex, extent_y=ey, extent_z=ez, volume=volume, mass=mass))
     columns = ["name", "category", "split", "source", "extent_x", "extent_y", "extent_z", "volume", "mass"]
     table = pd.DataFrame(rows, columns=columns)
-    with atomic.atomic_path(out / "objects.csv") as tmp:
-        table.to_csv(tmp, index=False)
+    atomic.write_csv(table, out / "objects.csv")
     return table

@@ -8,22 +8,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from l2g.atomic import atomic_path, write_text
+from l2g.atomic import save_figure, write_csv, write_text  # noqa: F401 - the report's writers
 from l2g.report.runs import Runs
-
-
-def write_csv(df: pd.DataFrame, path: str | Path, **to_csv) -> Path:
-    """``df.to_csv(path, index=False, **to_csv)``, atomically."""
-    with atomic_path(path) as tmp:
-        df.to_csv(tmp, index=False, **to_csv)
-    return Path(path)
-
-
-def save_figure(fig, path: str | Path, dpi: int) -> Path:
-    """``fig.savefig(path, dpi=dpi)``, atomically (the format: ``path``'s extension)."""
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi)
-    return Path(path)
 
 
 def write_tables(tables: dict[str, tuple[str, pd.DataFrame]], out_dir: str | Path,
