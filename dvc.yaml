@@ -83,6 +83,9 @@ stages:
       - train.lr
       - train.weight_decay
       - train.lr_halve_every
+      - train.schedule
+      - train.warmup
+      - train.lr_final
       - train.val_objects
       - train.val_views
       - train.threads
@@ -130,6 +133,9 @@ stages:
       - train.lr
       - train.weight_decay
       - train.lr_halve_every
+      - train.schedule
+      - train.warmup
+      - train.lr_final
       - train.val_objects
       - train.val_views
       - train.threads

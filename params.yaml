@@ -51,7 +51,10 @@ train:
   views_per_epoch: 100    # training views drawn per epoch
   lr: 0.001               # Adam's rate (the thesis: 1e-4, the `paper` scale's)
   weight_decay: 0.0001
-  lr_halve_every: 3       # epochs (L2G: x l2g.epochs_factor)
+  lr_halve_every: 3       # epochs (L2G: x l2g.epochs_factor), schedule step only
+  schedule: step          # step: halved every lr_halve_every; cosine: warm-up, then cosine decay to lr_final
+  warmup: 0.02            # cosine: share of the run's steps the rate rises from ~0 to lr
+  lr_final: 0.00001       # cosine: the last step's rate
   val_objects: 16         # training objects held out for the validation curves
   val_views: 2            # views validated per held-out object
   cls_grasps: 1000        # annotated grasps fed to the classifier per view
@@ -81,6 +84,8 @@ gpnet:
   positive_radius: 0.038  # m: a proposal is positive with its anchor this close to an annotated centre
   max_proposals_train: 2000  # proposals per step (GPNet's 4000, halved, the same 1:1:2 shares)
   w_angle: 0.01           # loss weight of the pitch angle
+  optimizer: adam         # adam, or sgd as GPNet's original trains (momentum below, train.lr and weight_decay)
+  momentum: 0.9           # sgd only
 
 evaluate:
   views: 5                # views 0..views-1 of every test and shift object

@@ -25,7 +25,7 @@ LAYERS = [
     ("simulation", ("l2g.sim",)),
     ("data", ("l2g.data",)),
     ("models", ("l2g.models",)),
-    ("scoring and drawing", ("l2g.metrics", "l2g.viz")),
+    ("scoring and drawing", ("l2g.metrics", "l2g.viz", "l2g.convergence")),
     ("training", ("l2g.train", "l2g.pretraining", "l2g.release")),
     ("evaluation", ("l2g.evaluate", "l2g.inference")),
     ("analysis", ("l2g.diagnostics", "l2g.curve", "l2g.learning_curve", "l2g.claims")),

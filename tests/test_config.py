@@ -186,3 +186,16 @@ def test_a_stage_that_tracks_one_scales_overrides_of_a_group_tracks_every_scales
             assert not missing, f"dvc.yaml stage {name!r} lacks {sorted(missing)}"
             checked += 1
     assert checked >= 5
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("train.schedule", "cosinus", "train.schedule must be one of step, cosine, got 'cosinus'"),
+    ("train.warmup", 1.0, "train.warmup is a share of the run's steps, in [0, 1); got 1.0"),
+    ("train.lr_final", 0.01, "train.lr_final must lie in [0, train.lr = 0.001]; got 0.01"),
+    ("gpnet.optimizer", "SGD", "gpnet.optimizer must be one of adam, sgd, got 'SGD'"),
+    ("gpnet.momentum", 1.0, "gpnet.momentum must lie in [0, 1); got 1.0"),
+])
+def test_a_bad_schedule_or_optimizer_fails_on_loading(key, value, message):
+    with pytest.raises(ConfigError) as err:
+        load_params(ROOT / "params.yaml", scale="default", overrides={key: value})
+    assert str(err.value) == f"params.yaml: {message}"

@@ -193,10 +193,16 @@ def _epochs(params, budget):
     return params.train.epochs * budget * params.l2g.epochs_factor
 
 
+def _rates(params, budget, method="l2g"):
+    """The learning rate of each epoch of a budget's run, as its history records it."""
+    from l2g.train import epoch_rates
+    return epoch_rates(C.budget_params(params, budget), method)
+
+
 def _write_curve(root: Path, params, success: dict, **kw) -> None:
     for (budget, seed), value in success.items():
         _write_point(C.point_study(params, budget, root), "l2g", "l2g_deco", seed, _epochs(params, budget), value,
-                     params.train.lr, **kw)
+                     _rates(params, budget), **kw)
 
 
 def test_a_second_seed_never_replaces_the_first(tmp_path):
@@ -221,20 +227,30 @@ def test_a_point_trained_for_another_budget_is_never_gathered(tmp_path):
     _write_curve(tmp_path, params, {(1, 0): 0.4})
     x2 = C.point_study(params, 2, tmp_path)
     # budget 1's training in budget 2's place: half the epochs
-    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 1), 0.6, params.train.lr)
+    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 1), 0.6, _rates(params, 1))
     with pytest.raises(ConfigError, match=f"{_epochs(params, 1)} epochs, not {_epochs(params, 2)}"):
         C.gather(params, tmp_path)
     # the budget's epochs, another first learning rate
-    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 2), 0.6, params.train.lr / 10)
-    with pytest.raises(ConfigError, match="learning rate"):
+    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 2), 0.6, _rates(params, 2) / 10)
+    with pytest.raises(ConfigError, match="learning rate .* at epoch 1,"):
         C.gather(params, tmp_path)
-    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 2), 0.6, params.train.lr)
+    # the budget's epochs and first rate, budget 1's halvings (every 9 epochs, not 18)
+    halved_early = _rates(params, 1)[0] * 0.5 ** (pd.RangeIndex(_epochs(params, 2)) // 9)
+    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 2), 0.6, halved_early.to_numpy())
+    with pytest.raises(ConfigError, match="learning rate .* at epoch 10,"):
+        C.gather(params, tmp_path)
+    # another schedule altogether
+    cosine = C.budget_params(_params(seeds=[0, 1], **{"train.schedule": "cosine"}), 2)
+    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 2), 0.6, _rates(cosine, 1))
+    with pytest.raises(ConfigError, match="train.schedule step"):
+        C.gather(params, tmp_path)
+    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 2), 0.6, _rates(params, 2))
     assert len(C.gather(params, tmp_path)) == 2
 
 
 def test_a_model_trained_with_other_options_is_refused():
     params = C.budget_params(_params(), 2)
-    history = pd.DataFrame({"epoch": range(1, _epochs(params, 1) + 1), "lr": params.train.lr})
+    history = pd.DataFrame({"epoch": range(1, _epochs(params, 1) + 1), "lr": _rates(params, 1)})
     config = {"init": params.l2g.init, "n_samples": params.l2g.n_samples,
               "encoder_kwargs": {"local_conv": params.pretrain.deco_local_conv,
                                  "dynamic_graph": params.pretrain.deco_dynamic_graph}}
@@ -249,7 +265,7 @@ def test_a_model_trained_with_other_options_is_refused():
         C.check_trained(C.budget_params(_params(), 3), "l2g", history, config, "m.pt")
     with pytest.raises(ConfigError, match="learning rate"):
         C.check_trained(params, "l2g", history.assign(lr=params.train.lr * 3), config, "m.pt")
-    gpnet = pd.DataFrame({"epoch": range(1, params.train.epochs + 1), "lr": params.train.lr})
+    gpnet = pd.DataFrame({"epoch": range(1, params.train.epochs + 1), "lr": _rates(params, 1, "gpnet")})
     with pytest.raises(ConfigError, match="grid_size 8, not 10"):
         C.check_trained(params, "gpnet", gpnet, {"grid_size": 8}, "m.pt")
 
@@ -262,7 +278,7 @@ def test_a_model_built_as_params_asks_passes_the_check(run):
 
     params = C.budget_params(load_params(PARAMS, scale="smoke"), 2)
     method = params.train.configurations[run]["method"]
-    history = pd.DataFrame({"epoch": range(1, C._epochs(params, method) + 1), "lr": params.train.lr})
+    history = pd.DataFrame({"epoch": range(1, C._epochs(params, method) + 1), "lr": _rates(params, 1, method)})
     config = dict(build_model(params.train.configurations[run], params).config)
     C.check_trained(params, method, history, config, "m.pt")
     key = {"gpnet": "gpnet.gate", "l2g": "l2g.w_cls"}[method]
@@ -276,7 +292,7 @@ def test_the_reported_losses_are_the_last_epochs(tmp_path):
     n = _epochs(params, 1)
     losses = [3.0 - i / n for i in range(n)]
     losses[n // 2] = 0.1        # the lowest loss mid-run: not the one reported
-    _write_point(C.point_study(params, 1, tmp_path), "l2g", "l2g_deco", 0, n, 0.5, params.train.lr, losses=losses)
+    _write_point(C.point_study(params, 1, tmp_path), "l2g", "l2g_deco", 0, n, 0.5, _rates(params, 1), losses=losses)
     row = C.gather(params, tmp_path).iloc[0]
     assert row["final_train_total"] == pytest.approx(losses[-1])
     assert row["final_train_bce"] == pytest.approx(losses[-1] / 2)
@@ -289,7 +305,7 @@ def test_an_interrupted_evaluation_never_counts_as_finished(tmp_path):
     params = _curve_params(seeds=[0])
     _write_curve(tmp_path, params, {(1, 0): 0.4})
     x2 = C.point_study(params, 2, tmp_path)
-    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 2), 0.6, params.train.lr, evaluated=False)
+    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 2), 0.6, _rates(params, 2), evaluated=False)
     per_view = x2.evaluation_csv("l2g_deco", 0, "test")
     with pytest.raises(FileNotFoundError, match="x2 seed 0 is not finished") as info:
         C.write_curve(params, tmp_path)
@@ -297,7 +313,7 @@ def test_an_interrupted_evaluation_never_counts_as_finished(tmp_path):
     assert not C.csv_path(params, tmp_path).exists()            # nothing half-gathered is written
     # the study's own run, interrupted the same way, is refused too
     C.point_study(params, 1, tmp_path).evaluation_csv("l2g_deco", 0, "test").unlink()
-    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 2), 0.6, params.train.lr)
+    _write_point(x2, "l2g", "l2g_deco", 0, _epochs(params, 2), 0.6, _rates(params, 2))
     with pytest.raises(FileNotFoundError, match="x1 seed 0 is not finished"):
         C.gather(params, tmp_path)
 

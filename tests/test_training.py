@@ -222,28 +222,84 @@ def test_learning_rate_halves_on_schedule_but_the_temperature_keeps_its_rate(tin
     assert rest["lr"] == pytest.approx(2.5e-4) and rest["weight_decay"] == 1e-4
 
 
-def test_device_auto_and_the_convergence_summary():
-    from l2g.train import convergence, resolve_device
+def test_device_auto():
+    from l2g.train import resolve_device
     assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
     assert resolve_device("cpu").type == "cpu"
     with pytest.raises(ValueError, match="auto, cpu or cuda"):
         resolve_device("tpu")
-    import pandas as pd
-    epochs = np.arange(1, 21)
-    h = pd.DataFrame({"epoch": epochs, "train_bce": np.r_[np.linspace(0.7, 0.3, 15), [0.3] * 5],
-                      "train_cls_recall": np.linspace(0.2, 0.8, 20)})
-    c = convergence(h).set_index("curve")
-    assert abs(c.loc["train_bce", "change"]) < 1e-9                # flat over the last fifth
-    assert c.loc["train_cls_recall", "change"] == pytest.approx(0.6 / 19 * 3, rel=1e-6)
-    # a curve validated every third epoch: the fit uses the epochs that have a value
-    h["val_bce"] = np.where(epochs % 3 == 0, 0.1 * epochs, np.nan)
-    v = convergence(h, ["val_bce"]).set_index("curve")
-    assert v.loc["val_bce", "change"] == 0.0        # one point in the last fifth (epoch 18): no slope
-    assert v.loc["val_bce", "mean"] == pytest.approx(1.8)
-    h["val_bce"] = np.where((epochs % 2 == 0) | (epochs == 17), 0.1 * epochs, np.nan)
-    v = convergence(h, ["val_bce"]).set_index("curve")
-    assert v.loc["val_bce", "change"] == pytest.approx(0.1 * (20 - 17))
-    assert v.loc["val_bce", "mean"] == pytest.approx(0.1 * np.mean([17, 18, 20]))
+
+
+def test_the_step_schedule_halves_per_epoch_and_the_cosine_one_warms_up_then_anneals_to_its_floor():
+    from l2g.train import lr_factor
+    step = [lr_factor(s, 10, 6, "step", lr_halve_every=2) for s in range(60)]
+    assert step == [1.0] * 20 + [0.5] * 20 + [0.25] * 20
+    cos = np.array([lr_factor(s, 10, 10, "cosine", warmup=0.1, final_ratio=0.01) for s in range(100)])
+    assert cos[:10] == pytest.approx(np.arange(1, 11) / 10)          # linear warm-up over 10 steps
+    assert cos[10] == pytest.approx(1.0) and cos[-1] == pytest.approx(0.01)
+    assert np.all(np.diff(cos[10:]) < 0)                              # then strictly decreasing
+    assert cos[10 + 45] == pytest.approx(0.01 + 0.99 * 0.5 * (1 + np.cos(np.pi * 45 / 89)))
+    assert lr_factor(0, 10, 10, "cosine") == 1.0                      # no warm-up: the full rate at once
+    with pytest.raises(ValueError, match="step or cosine"):
+        lr_factor(0, 10, 10, "linear")
+
+
+def test_training_follows_the_cosine_schedule_step_by_step(tiny_data, tmp_path, monkeypatch):
+    """Each optimizer step uses the schedule's rate of that step (the history keeps each
+    epoch's first), and the temperature keeps its own rate throughout."""
+    import l2g.train as T
+    seen = []
+    original = torch.optim.Adam.step
+
+    def spy(self, *a, **k):
+        seen.append([g["lr"] for g in self.param_groups])
+        return original(self, *a, **k)
+
+    monkeypatch.setattr(torch.optim.Adam, "step", spy)
+    ds = ViewDataset(tiny_data, tiny_data.train_shapes, n_points=128, cls_grasps=32, progress=False)
+    history = train(_model(), "l2g", ds, None, epochs=4, views_per_epoch=3, lr=1e-3, weight_decay=0.0,
+                    lr_halve_every=1, seed=0, temperature_lr=2e-2, checkpoint=tmp_path / "c.pt",
+                    progress=False, schedule="cosine", warmup=0.25, lr_final=1e-5)
+    expected = [1e-3 * T.lr_factor(s, 3, 4, "cosine", 1, 0.25, 1e-2) for s in range(12)]
+    assert [main for main, _ in seen] == pytest.approx(expected)
+    assert [temp for _, temp in seen] == pytest.approx([2e-2] * 12)
+    assert history["lr"].tolist() == pytest.approx(expected[::3])
+    assert expected[-1] == pytest.approx(1e-5)
+
+
+def test_gpnet_can_train_with_sgd_and_momentum_as_its_original(tiny_data, tmp_path, monkeypatch):
+    import l2g.train as T
+    from l2g.models.gpnet import GPNet
+    built = []
+    original = T._optimizer
+    monkeypatch.setattr(T, "_optimizer", lambda *a, **k: built.append(original(*a, **k)) or built[-1])
+    ds = ViewDataset(tiny_data, tiny_data.train_shapes, n_points=128, cls_grasps=32, progress=False)
+    torch.manual_seed(0)
+    model = GPNet(encoder="pointnet2", max_proposals_train=64)
+    before = [p.detach().clone() for p in model.parameters()]
+    train(model, "gpnet", ds, None, epochs=1, views_per_epoch=2, lr=1e-2, weight_decay=1e-4, lr_halve_every=1,
+          seed=0, checkpoint=tmp_path / "g.pt", progress=False, optimizer="sgd", momentum=0.9)
+    (opt, groups), = built
+    assert isinstance(opt, torch.optim.SGD) and groups == 1
+    assert opt.param_groups[0]["momentum"] == 0.9 and opt.param_groups[0]["weight_decay"] == 1e-4
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.parameters()))
+    with pytest.raises(ValueError, match="adam, sgd"):
+        original(model, 1e-3, 0.0, None, "rmsprop")
+
+
+def test_the_pipeline_optimises_each_method_as_params_say():
+    from pathlib import Path
+    from l2g.config import load_params
+    from l2g.train import epoch_rates, optimisation
+    root = Path(__file__).resolve().parents[1]
+    p = load_params(root / "params.yaml", scale="default",
+                    overrides={"gpnet.optimizer": "sgd", "train.schedule": "cosine"})
+    g, l = optimisation(p, "gpnet"), optimisation(p, "l2g")
+    assert (g["optimizer"], g["momentum"], l["optimizer"]) == ("sgd", p.gpnet.momentum, "adam")
+    assert (g["epochs"], l["epochs"]) == (p.train.epochs, p.train.epochs * p.l2g.epochs_factor)
+    rates = epoch_rates(p, "l2g")
+    assert len(rates) == l["epochs"] and rates[0] < p.train.lr and rates.max() <= p.train.lr
+    assert rates[-1] == pytest.approx(p.train.lr_final, rel=0.5)   # the last epoch's first step, near the floor
 
 
 def test_tiny_weights_of_a_dead_unit_are_zero_after_every_step(tiny_data, tmp_path, monkeypatch):

@@ -69,7 +69,10 @@ class Train:
     views_per_epoch: int    # training views drawn per epoch (all objects, seeded)
     lr: float
     weight_decay: float
-    lr_halve_every: int     # epochs
+    lr_halve_every: int     # epochs (schedule step)
+    schedule: str           # step: halved every lr_halve_every epochs; cosine: warm-up, then cosine to lr_final
+    warmup: float           # cosine: the share of the run's steps the rate rises linearly from ~0 to lr
+    lr_final: float         # cosine: the rate of the last step
     val_objects: int        # training objects held out for validation curves
     val_views: int          # views 0..val_views-1 of each of them are validated every epoch
     cls_grasps: int         # ground-truth grasps fed to the classifier per view
@@ -78,6 +81,10 @@ class Train:
     device: str             # auto (cuda when available, else cpu), cpu or cuda
     temperature_lr: float   # the sampler temperature's own Adam rate (never halved)
 
+
+#: Learning-rate schedules (``train.schedule``) and GPNet's optimizers (``gpnet.optimizer``).
+SCHEDULES = ("step", "cosine")
+OPTIMIZERS = ("adam", "sgd")
 
 #: L2G's options (``l2g.classifier_fusion``, ``l2g.init``; :class:`l2g.models.l2g.L2G`
 #: checks its arguments against the same tuples).  before_pool: the original adds the
@@ -111,6 +118,8 @@ class GPNetParams:
     positive_radius: float
     max_proposals_train: int
     w_angle: float
+    optimizer: str          # adam (ours) or sgd (GPNet's original: SGD with momentum)
+    momentum: float         # sgd's momentum
 
 
 @dataclasses.dataclass(frozen=True)
@@ -254,6 +263,7 @@ def load_params(path: str | Path = "params.yaml", scale: str | None = None, seed
     _check_runs(params.train)
     _check_curve(params)
     _check_l2g(params.l2g)
+    _check_schedule(params.train, params.gpnet)
     _check_pretrain(params.pretrain)
     _check_simulation(params.simulation)
     return params
@@ -276,6 +286,19 @@ def _check_l2g(p: L2GParams) -> None:
                                 ("init", p.init, INITS)):
         if value not in choices:
             raise ConfigError(f"params.yaml: l2g.{key} must be one of {', '.join(choices)}, got {value!r}")
+
+
+def _check_schedule(t: Train, g: GPNetParams) -> None:
+    if t.schedule not in SCHEDULES:
+        raise ConfigError(f"params.yaml: train.schedule must be one of {', '.join(SCHEDULES)}, got {t.schedule!r}")
+    if not 0.0 <= t.warmup < 1.0:
+        raise ConfigError(f"params.yaml: train.warmup is a share of the run's steps, in [0, 1); got {t.warmup!r}")
+    if not 0.0 <= t.lr_final <= t.lr:
+        raise ConfigError(f"params.yaml: train.lr_final must lie in [0, train.lr = {t.lr:g}]; got {t.lr_final!r}")
+    if g.optimizer not in OPTIMIZERS:
+        raise ConfigError(f"params.yaml: gpnet.optimizer must be one of {', '.join(OPTIMIZERS)}, got {g.optimizer!r}")
+    if not 0.0 <= g.momentum < 1.0:
+        raise ConfigError(f"params.yaml: gpnet.momentum must lie in [0, 1); got {g.momentum!r}")
 
 
 def _check_benchmark(raw: dict, prepare_fields: list[str]) -> str:

@@ -2,9 +2,9 @@
 
 params.yaml's ``curve`` group lists runs (among the study's), budgets and seeds.  A
 budget of ``m`` trains ``m x train.epochs`` epochs (L2G: times ``l2g.epochs_factor``) of
-``train.views_per_epoch`` views and halves the learning rate every
-``m x train.lr_halve_every`` epochs (:func:`budget_params`), so every budget keeps the
-study's schedule shape.  Each point of budget ``m >= 2`` is the variant ``x<m>`` of the
+``train.views_per_epoch`` views, its schedule stretched with it (:func:`budget_params`:
+``step`` halves the rate every ``m x train.lr_halve_every`` epochs; ``cosine`` is drawn
+over the whole run whatever its length), so every budget keeps the study's schedule shape.  Each point of budget ``m >= 2`` is the variant ``x<m>`` of the
 study (:class:`l2g.study.Study`: ``models/<benchmark>/variants/x<m>/``,
 ``reports/<benchmark>/variants/x<m>/``, ``data/<benchmark>/variants/x<m>/eval/``), trained
 and evaluated by dvc.yaml's ``train_curve_*`` / ``evaluate_curve_*`` stages (notebooks 03,
@@ -16,7 +16,7 @@ number).  The ``learning_curve`` stage (notebook 09) gathers every point
 
 A point is gathered only when it is finished and is the one asked for: its evaluation's
 per-view CSV (which :func:`l2g.evaluate.evaluate_run` writes last, and git keeps) exists, and its
-training history has the budget's number of epochs and first learning rate
+training history has the budget's number of epochs and its schedule's learning rates
 (:func:`check_history`); a stage notebook also refuses a trained model whose options are
 not params.yaml's (:func:`check_trained`).
 """
@@ -75,7 +75,7 @@ def _epochs(params: Params, method: str) -> int:
 
 def check_history(params: Params, method: str, history: pd.DataFrame, where: Path | str) -> None:
     """Refuse a training history that is not this schedule's: another number of epochs or
-    another first learning rate (``ConfigError``, naming ``where``)."""
+    another learning-rate schedule (``ConfigError``, naming ``where``)."""
     problems = _history_problems(params, method, history)
     if problems:
         raise ConfigError(f"{where} was trained otherwise ({'; '.join(problems)}): params.yaml has changed "
@@ -87,15 +87,21 @@ def _history_problems(params: Params, method: str, history: pd.DataFrame) -> lis
     problems = []
     if len(history) != epochs:
         problems.append(f"{len(history)} epochs, not {epochs}")
-    if "lr" in history and len(history) and not np.isclose(history["lr"].iloc[0], params.train.lr):
-        problems.append(f"learning rate {history['lr'].iloc[0]:g}, not {params.train.lr:g}")
+    if "lr" in history and len(history) == epochs:
+        from l2g.train import epoch_rates
+        expected = epoch_rates(params, method)
+        wrong = np.flatnonzero(~np.isclose(history["lr"].to_numpy(float), expected, rtol=1e-6, atol=0.0))
+        if len(wrong):
+            e = int(wrong[0])
+            problems.append(f"learning rate {history['lr'].iloc[e]:g} at epoch {e + 1}, not the schedule's "
+                            f"{expected[e]:g} (train.schedule {params.train.schedule})")
     return problems
 
 
 def check_trained(params: Params, method: str, history: pd.DataFrame, model_config: dict,
                   where: Path | str, keys=None) -> None:
     """Refuse a finished training that is not this point's: another number of epochs,
-    another first learning rate, or a model option other than params' (``ConfigError``).
+    another learning-rate schedule, or a model option other than params' (``ConfigError``).
 
     ``keys`` (dotted params keys, e.g. ``l2g.init``) limits the options compared; None
     compares every key of the method's group that the model records, and DeCo's

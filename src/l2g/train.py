@@ -1,7 +1,10 @@
 """One training loop for every configuration (L2G and GPNet, any encoder).
 
-Adam with weight decay, the learning rate halved every ``lr_halve_every`` epochs, one
-view per step (the thesis trains with a batch of one shape).  L2G's sampler temperature
+Adam (or, for GPNet as its original trains, SGD with momentum) with weight decay, one
+view per step (the thesis trains with a batch of one shape), the learning rate set per
+step by a schedule (:func:`lr_factor`): ``step`` halves it every ``lr_halve_every``
+epochs (the thesis'); ``cosine`` raises it linearly over the first ``warmup`` share of
+the steps, then decays it along a half cosine to ``lr_final`` at the last step.  L2G's sampler temperature
 ``t`` has its own clock: its own Adam rate ``temperature_lr``, never halved, so that
 sigma = max(t^2, 0.01) reaches its floor early in a short run whatever the main
 schedule (the original reaches it by epoch ~60 of 500).  Runs on ``device`` (``auto``:
@@ -124,14 +127,40 @@ def validate(model, dataset: ViewDataset, seed: int) -> dict:
     return _mean_terms(rows)
 
 
-def _optimizer(model, lr: float, weight_decay: float, temperature_lr: float | None):
-    """Adam; L2G's temperature (if any) in a group of its own, without weight decay."""
+def _optimizer(model, lr: float, weight_decay: float, temperature_lr: float | None,
+               kind: str = "adam", momentum: float = 0.9):
+    """Adam or SGD with momentum; L2G's temperature (if any) in a group of its own,
+    without weight decay."""
+    make = {"adam": lambda groups: torch.optim.Adam(groups, lr=lr, weight_decay=weight_decay),
+            "sgd": lambda groups: torch.optim.SGD(groups, lr=lr, momentum=momentum, weight_decay=weight_decay)}
+    if kind not in make:
+        raise ValueError(f"optimizer must be one of {', '.join(make)}, got {kind!r}")
     temp = getattr(model, "temperature", None)
     if temp is None or temperature_lr is None:
-        return torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay), 1
+        return make[kind](model.parameters()), 1
     rest = [p for p in model.parameters() if p is not temp]
-    groups = [{"params": rest}, {"params": [temp], "lr": temperature_lr, "weight_decay": 0.0}]
-    return torch.optim.Adam(groups, lr=lr, weight_decay=weight_decay), 2
+    return make[kind]([{"params": rest}, {"params": [temp], "lr": temperature_lr, "weight_decay": 0.0}]), 2
+
+
+def lr_factor(step: int, steps_per_epoch: int, epochs: int, schedule: str = "step",
+              lr_halve_every: int = 1, warmup: float = 0.0, final_ratio: float = 0.0) -> float:
+    """The main rate's multiple of ``lr`` at training step `step` (0-based, one view each).
+
+    ``step``: 0.5 ** (epoch // lr_halve_every).  ``cosine``: (step + 1) / warm-up steps
+    over the first ``round(warmup x steps)`` steps, then 0.5 (1 + cos(pi q)) scaled to
+    end at ``final_ratio`` (lr_final / lr), q going from 0 at the first step after the
+    warm-up to 1 at the last step.
+    """
+    if schedule == "step":
+        return 0.5 ** ((step // steps_per_epoch) // max(lr_halve_every, 1))
+    if schedule != "cosine":
+        raise ValueError(f"schedule must be step or cosine, got {schedule!r}")
+    total = steps_per_epoch * epochs
+    ramp = int(round(warmup * total))
+    if step < ramp:
+        return (step + 1) / ramp
+    q = (step - ramp) / max(total - ramp - 1, 1)
+    return final_ratio + (1.0 - final_ratio) * 0.5 * (1.0 + np.cos(np.pi * min(q, 1.0)))
 
 
 def epoch_line(record: dict) -> str:
@@ -150,29 +179,39 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
           checkpoint: str | Path, progress: bool = True, fingerprint: dict | None = None,
           on_epoch: Callable[[pd.DataFrame], None] | None = None,
           temperature_lr: float | None = None, device: str | torch.device = "cpu",
-          val_every: int = 1) -> pd.DataFrame:
+          val_every: int = 1, schedule: str = "step", warmup: float = 0.0, lr_final: float = 0.0,
+          optimizer: str = "adam", momentum: float = 0.9) -> pd.DataFrame:
     """Train `model` and write its checkpoint; returns the per-epoch history.
 
     `fingerprint` (everything the run depends on) is stored with the resume state; a
     resume file with another fingerprint is discarded, so a changed run never continues
     an old one.  It also goes into the final checkpoint (e.g. the training point count).
-    `temperature_lr` gives L2G's temperature its own, never halved, rate (None: the
-    main rate and schedule).  `val_set` is validated after every `val_every`-th epoch and
+    `temperature_lr` gives L2G's temperature its own, never scheduled, rate (None: the
+    main rate and schedule).  `schedule`, `lr_halve_every`, `warmup` and `lr_final` set the
+    main rate per step (:func:`lr_factor`; the history's ``lr`` is each epoch's first
+    step's); `optimizer` is adam or sgd (with `momentum`).  `val_set` is validated after
+    every `val_every`-th epoch and
     after the last (the history's ``val_`` columns are NaN in between); validation draws
     from its own generators, so it never changes what is trained.
     """
     fingerprint = dict(fingerprint or {}, epochs=epochs, views_per_epoch=views_per_epoch, lr=lr,
                        weight_decay=weight_decay, lr_halve_every=lr_halve_every, seed=seed,
-                       temperature_lr=temperature_lr)
+                       temperature_lr=temperature_lr, schedule=schedule,
+                       **({"warmup": warmup, "lr_final": lr_final} if schedule != "step" else {}),
+                       optimizer=optimizer, **({"momentum": momentum} if optimizer == "sgd" else {}))
     device = resolve_device(device) if isinstance(device, str) else device
     model.to(device)
     checkpoint = Path(checkpoint)
     resume = checkpoint.with_name(checkpoint.name + ".resume")
     module = method_module(method)
-    optimizer, n_groups = _optimizer(model, lr, weight_decay, temperature_lr)
-    halve = max(lr_halve_every, 1)
-    schedules = [lambda e: 0.5 ** (e // halve), lambda e: 1.0][:n_groups]
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, schedules)
+    opt, n_groups = _optimizer(model, lr, weight_decay, temperature_lr, optimizer, momentum)
+    final_ratio = lr_final / lr if lr else 0.0
+
+    def main_rate(step: int) -> float:
+        return lr_factor(step, views_per_epoch, epochs, schedule, lr_halve_every, warmup, final_ratio)
+
+    # stepped once per training step (one view), so a schedule can change within an epoch
+    scheduler = torch.optim.lr_scheduler.LambdaLR(opt, [main_rate, lambda step: 1.0][:n_groups])
     history: list[dict] = []
     start = 0
     if resume.is_file():
@@ -181,7 +220,7 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
             if extra.get("fingerprint") != fingerprint:
                 raise ValueError("it belongs to a run with other settings")
             model.load_state_dict(saved.state_dict())
-            optimizer.load_state_dict(extra["optimizer"])
+            opt.load_state_dict(extra["optimizer"])
             scheduler.load_state_dict(extra["scheduler"])
             if extra.get("rng_state") is not None:
                 model.set_rng_state(extra["rng_state"])
@@ -196,31 +235,32 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
         rng = np.random.default_rng([seed, epoch])
         torch.manual_seed(seed * 100003 + epoch)
         order = rng.choice(len(train_set), size=views_per_epoch, replace=views_per_epoch > len(train_set))
-        rows, t0 = [], time.perf_counter()
+        rows, rates, t0 = [], [], time.perf_counter()
         bar = tqdm(order, desc=f"epoch {epoch + 1}/{epochs}", disable=not progress, leave=False)
         for i in bar:
             out = model.loss(train_set.example(int(i), rng))
             if not torch.isfinite(out["total"]):
                 raise FloatingPointError(f"non-finite loss at epoch {epoch + 1}: "
                                          f"{ {k: float(v) for k, v in _as_floats(out).items()} }")
-            optimizer.zero_grad(set_to_none=True)
+            opt.zero_grad(set_to_none=True)
             out["total"].backward()
-            optimizer.step()
+            rates.append(opt.param_groups[0]["lr"])
+            opt.step()
+            scheduler.step()
             ckpt.flush_tiny_(model)
             rows.append(_as_floats(out))
             bar.set_postfix(loss=f"{rows[-1]['total']:.3f}")
-        record = {"epoch": epoch + 1, "lr": optimizer.param_groups[0]["lr"],
+        record = {"epoch": epoch + 1, "lr": rates[0],        # the rate of the epoch's first step
                   "seconds": time.perf_counter() - t0,
                   **{f"train_{k}": v for k, v in _mean_terms(rows).items()}}
         if val_set is not None and ((epoch + 1) % max(val_every, 1) == 0 or epoch + 1 == epochs):
             record.update({f"val_{k}": v for k, v in validate(model, val_set, seed).items()})
-        scheduler.step()
         history.append(record)
         if progress:
             tqdm.write(epoch_line(record))
         get_rng = getattr(model, "get_rng_state", None)
         module.save_checkpoint(model, resume, extra={
-            "epoch": epoch + 1, "history": history, "optimizer": optimizer.state_dict(),
+            "epoch": epoch + 1, "history": history, "optimizer": opt.state_dict(),
             "scheduler": scheduler.state_dict(), "fingerprint": fingerprint,
             "rng_state": get_rng() if get_rng else None})
         if on_epoch is not None:
@@ -233,32 +273,6 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
     if progress and len(frame):
         print(summary_line(frame, time.perf_counter() - t_run))
     return frame
-
-
-def convergence(history: pd.DataFrame, columns=("train_bce", "train_cls_recall", "train_grasp",
-                                                "train_proposal")) -> pd.DataFrame:
-    """Change of each logged curve over the last fifth of training (flat = converged).
-
-    One row per column present: its mean over the last fifth, the change between the
-    first and the last epoch of that fifth that have a value (validation may skip
-    epochs; least-squares slope x span) and that change relative to the mean.
-    """
-    n = len(history)
-    tail = history.iloc[n - max(2, n // 5):] if n >= 2 else history
-    rows = []
-    for col in columns:
-        if col not in tail:
-            continue
-        points = tail[["epoch", col]].dropna()
-        if not len(points):       # not validated in the last fifth
-            continue
-        y = points[col].to_numpy(float)
-        x = points["epoch"].to_numpy(float)
-        slope = np.polyfit(x, y, 1)[0] if len(y) > 1 else 0.0
-        change = slope * (x[-1] - x[0])
-        rows.append({"curve": col, "mean": float(np.mean(y)), "change": float(change),
-                     "relative_change": float(change / abs(np.mean(y))) if np.mean(y) else np.nan})
-    return pd.DataFrame(rows)
 
 
 # What each logged curve is, for the axis labels of `plot_history`.
@@ -321,6 +335,29 @@ def epochs_factor(params: Params, method: str) -> int:
     return params.l2g.epochs_factor if method == "l2g" else 1
 
 
+def optimisation(params: Params, method: str) -> dict:
+    """How a method's run is optimised, as :func:`train`'s keywords: its epochs (L2G:
+    ``l2g.epochs_factor`` times ``train.epochs``, and ``lr_halve_every`` with them), views
+    per epoch, rates, schedule and optimizer (GPNet's ``gpnet.optimizer``; L2G: Adam)."""
+    t, factor = params.train, epochs_factor(params, method)
+    kw = dict(epochs=t.epochs * factor, views_per_epoch=t.views_per_epoch, lr=t.lr,
+              weight_decay=t.weight_decay, lr_halve_every=t.lr_halve_every * factor,
+              temperature_lr=t.temperature_lr, schedule=t.schedule, warmup=t.warmup,
+              lr_final=t.lr_final, optimizer="adam", momentum=0.9)
+    if method == "gpnet":
+        kw.update(optimizer=params.gpnet.optimizer, momentum=params.gpnet.momentum)
+    return kw
+
+
+def epoch_rates(params: Params, method: str) -> np.ndarray:
+    """The main rate of each epoch's first step, as a run's history records it (``lr``)."""
+    kw = optimisation(params, method)
+    ratio = kw["lr_final"] / kw["lr"] if kw["lr"] else 0.0
+    return np.array([kw["lr"] * lr_factor(e * kw["views_per_epoch"], kw["views_per_epoch"], kw["epochs"],
+                                          kw["schedule"], kw["lr_halve_every"], kw["warmup"], ratio)
+                     for e in range(kw["epochs"])])
+
+
 def run_configuration(params: Params, run: str, data_root: str | Path, encoder_path: str | Path,
                       checkpoint: str | Path, progress: bool = True, on_epoch=None):
     """Train one entry of `train.configurations` on the benchmark; returns (model, history).
@@ -345,12 +382,10 @@ def run_configuration(params: Params, run: str, data_root: str | Path, encoder_p
         val_set = None
     torch.manual_seed(params.seed)
     model = build_model(configuration, params, encoder_path)
-    factor = epochs_factor(params, configuration["method"])
-    history = train(model, configuration["method"], train_set, val_set, epochs=t.epochs * factor,
-                    views_per_epoch=t.views_per_epoch, lr=t.lr, weight_decay=t.weight_decay,
-                    lr_halve_every=t.lr_halve_every * factor, seed=params.seed, checkpoint=checkpoint,
-                    progress=progress, on_epoch=on_epoch, temperature_lr=t.temperature_lr,
-                    device=t.device, val_every=factor, fingerprint={
+    method = configuration["method"]
+    history = train(model, method, train_set, val_set, **optimisation(params, method),
+                    seed=params.seed, checkpoint=checkpoint, progress=progress, on_epoch=on_epoch,
+                    device=t.device, val_every=epochs_factor(params, method), fingerprint={
                         "run": run, "configuration": configuration, "n_points": t.n_points,
                         "cls_grasps": t.cls_grasps, "cls_positive_ratio": t.cls_positive_ratio,
                         "model": dict(getattr(model, "config", {})), "train_shapes": train_shapes})
