@@ -89,6 +89,7 @@ stages:
       - train.val_objects
       - train.val_views
       - train.threads
+      - train.processes
       - train.device
       - train.temperature_lr
       - train.cls_grasps
@@ -139,6 +140,7 @@ stages:
       - train.val_objects
       - train.val_views
       - train.threads
+      - train.processes
       - train.device
       - train.temperature_lr
       - train.cls_grasps

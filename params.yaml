@@ -59,7 +59,8 @@ train:
   val_views: 2            # views validated per held-out object
   cls_grasps: 1000        # annotated grasps fed to the classifier per view
   cls_positive_ratio: 0.3 # their share of successes
-  threads: 2              # torch threads
+  threads: 2              # torch threads, in all
+  processes: 1            # data-parallel training processes (gloo), each with threads / processes threads
   device: auto            # cuda when available, else cpu; the same code runs on both
   temperature_lr: 0.003   # the sampler temperature's own Adam rate, never halved
 

@@ -22,6 +22,22 @@ after every step (``l2g.models.checkpoint.flush_tiny_``): none, the subnormal on
 resume file stays beside the checkpoint while a run is unfinished (and is deleted when it
 finishes): stop ``benchmarks/seed_variance.py --runs l2g_deco --epochs-factors 12`` after
 epoch ~100 and copy it.
+
+    python benchmarks/training.py --throughput --data data/gpnet/benchmark \
+        --encoder models/gpnet/deco_pretrained.pt [--runs l2g_deco,gpnet_pointnet2] [--views 40]
+
+Before and after, in one run: training views per second of the pipeline's own loop
+(``l2g.train.run_configuration``, no validation) with one process of ``--threads``
+threads against ``--threads`` single-threaded data-parallel processes (``train.processes``,
+``l2g.parallel``), from the second of two epochs of ``--views`` views each (the first
+warms up).
+
+    python benchmarks/training.py --to-target reports/gpnet/train/l2g/l2g_deco_seed0.csv ... \
+        [--bce 0.196] [--centre 0.052] [--views-per-epoch 100]
+
+Views each training history needs before the means of five consecutive epochs reach the
+10x L2G-DeCo run's final classifier BCE and centre loss (its last five epochs': 0.196 and
+0.052), and the minutes that took (the history's own ``seconds``).
 """
 from __future__ import annotations
 
@@ -52,10 +68,21 @@ def main() -> None:
     ap.add_argument("--runs", default="l2g_deco,l2g_deco_variant,gpnet_pointnet2,gpnet_deco")
     ap.add_argument("--profile", action="store_true", help="also print the top operators per run")
     ap.add_argument("--state", default=None, help="an L2G resume file: time the tiny-weight rules from it")
+    ap.add_argument("--throughput", action="store_true", help="views/s: one process against data-parallel ones")
+    ap.add_argument("--encoder", default=None, help="the pretrained DeCo encoder (--throughput)")
+    ap.add_argument("--views", type=int, default=40, help="views per timed epoch (--throughput)")
+    ap.add_argument("--to-target", nargs="+", default=None, metavar="CSV", help="training histories")
+    ap.add_argument("--bce", type=float, default=0.196)
+    ap.add_argument("--centre", type=float, default=0.052)
+    ap.add_argument("--views-per-epoch", type=int, default=100)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     if args.state:
         return compare_flush_rules(args)
+    if args.throughput:
+        return compare_throughput(args)
+    if args.to_target:
+        return views_to_target(args)
     params = load_params(scale=args.scale)
     if args.proposals:
         params = dataclasses.replace(params, gpnet=dataclasses.replace(
@@ -145,6 +172,54 @@ def compare_flush_rules(args) -> None:
                 times.append(time.perf_counter() - t0)
         tiny = sum(int(((p != 0) & (p.abs() < checkpoint.TINY_WEIGHT)).sum()) for p in model.parameters())
         print(f"{rule:<28} {np.median(times):7.3f} {min(times):6.3f} {tiny:33d}")
+
+
+def compare_throughput(args) -> None:
+    """Views per second of the pipeline's training loop, one process against replicas."""
+    import tempfile
+    from pathlib import Path
+
+    from l2g.train import run_configuration
+
+    base = load_params(scale=args.scale)
+    setups = [(1, args.threads), (args.threads, args.threads)]       # (processes, threads in all)
+    print(f"{args.views} views per timed epoch, {args.threads} cores; views/s of the second epoch")
+    print(f"{'run':<18} {'processes x threads':>20} {'s/epoch':>8} {'views/s':>8} {'vs one process':>15}")
+    for run in args.runs.split(","):
+        first = None
+        for processes, threads in setups:
+            train = dataclasses.replace(base.train, epochs=2, views_per_epoch=args.views, val_objects=0,
+                                        processes=processes, threads=threads)
+            params = dataclasses.replace(base, train=train)
+            with tempfile.TemporaryDirectory() as tmp:
+                _, history = run_configuration(params, run, args.data, args.encoder, Path(tmp) / "m.pt",
+                                               progress=False)
+            seconds = float(history["seconds"].iloc[-1])
+            rate = args.views / seconds
+            first = first or rate
+            print(f"{run:<18} {f'{processes} x {threads // processes}':>20} {seconds:8.1f} {rate:8.2f} "
+                  f"{rate / first:14.2f}x")
+
+
+def views_to_target(args) -> None:
+    """Views (and minutes) each history needs to reach the targets, 5-epoch means."""
+    import pandas as pd
+
+    print(f"targets: classifier BCE <= {args.bce}, centre loss <= {args.centre} (means of 5 epochs)")
+    print(f"{'history':<60} {'epochs':>6} {'views to BCE':>12} {'views to centre':>15} {'min to both':>11}")
+    for path in args.to_target:
+        h = pd.read_csv(path)
+        smooth = h[["train_bce", "train_centre"]].rolling(5).mean()
+        both = (smooth["train_bce"] <= args.bce) & (smooth["train_centre"] <= args.centre)
+
+        def first(mask):
+            hit = np.flatnonzero(mask.to_numpy())
+            return int(hit[0]) + 1 if len(hit) else None
+
+        e_bce, e_centre, e_both = first(smooth["train_bce"] <= args.bce), first(smooth["train_centre"] <= args.centre), first(both)
+        views = lambda e: f"{e * args.views_per_epoch:,}" if e else "not reached"
+        minutes = f"{h['seconds'].iloc[:e_both].sum() / 60:.0f}" if e_both else "-"
+        print(f"{str(path):<60} {len(h):6d} {views(e_bce):>12} {views(e_centre):>15} {minutes:>11}")
 
 
 def _sync(device: torch.device) -> None:

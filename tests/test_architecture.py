@@ -26,7 +26,7 @@ LAYERS = [
     ("data", ("l2g.data",)),
     ("models", ("l2g.models",)),
     ("scoring and drawing", ("l2g.metrics", "l2g.viz", "l2g.convergence")),
-    ("training", ("l2g.train", "l2g.pretraining", "l2g.release")),
+    ("training", ("l2g.train", "l2g.parallel", "l2g.pretraining", "l2g.release")),
     ("evaluation", ("l2g.evaluate", "l2g.inference")),
     ("analysis", ("l2g.diagnostics", "l2g.curve", "l2g.learning_curve", "l2g.claims")),
     ("report", ("l2g.report", "l2g.readme", "l2g.headline")),

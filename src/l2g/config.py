@@ -77,7 +77,8 @@ class Train:
     val_views: int          # views 0..val_views-1 of each of them are validated every epoch
     cls_grasps: int         # ground-truth grasps fed to the classifier per view
     cls_positive_ratio: float
-    threads: int
+    threads: int            # torch threads in all (each of `processes` replicas: threads // processes)
+    processes: int          # data-parallel replicas (l2g.parallel); 1: none
     device: str             # auto (cuda when available, else cpu), cpu or cuda
     temperature_lr: float   # the sampler temperature's own Adam rate (never halved)
 
@@ -295,6 +296,9 @@ def _check_schedule(t: Train, g: GPNetParams) -> None:
         raise ConfigError(f"params.yaml: train.warmup is a share of the run's steps, in [0, 1); got {t.warmup!r}")
     if not 0.0 <= t.lr_final <= t.lr:
         raise ConfigError(f"params.yaml: train.lr_final must lie in [0, train.lr = {t.lr:g}]; got {t.lr_final!r}")
+    if t.processes < 1 or t.views_per_epoch % t.processes:
+        raise ConfigError(f"params.yaml: train.processes must be >= 1 and divide train.views_per_epoch "
+                          f"({t.views_per_epoch}); got {t.processes}")
     if g.optimizer not in OPTIMIZERS:
         raise ConfigError(f"params.yaml: gpnet.optimizer must be one of {', '.join(OPTIMIZERS)}, got {g.optimizer!r}")
     if not 0.0 <= g.momentum < 1.0:

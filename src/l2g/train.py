@@ -163,6 +163,11 @@ def lr_factor(step: int, steps_per_epoch: int, epochs: int, schedule: str = "ste
     return final_ratio + (1.0 - final_ratio) * 0.5 * (1.0 + np.cos(np.pi * min(q, 1.0)))
 
 
+def _non_finite(epoch: int, out: dict):
+    raise FloatingPointError(f"non-finite loss at epoch {epoch + 1}: "
+                             f"{ {k: float(v) for k, v in _as_floats(out).items()} }")
+
+
 def epoch_line(record: dict) -> str:
     """One printed line per epoch: time, learning rate and the key losses (train, validation)."""
     keys = ["total", "bce", "cls_recall", "sigma", "centre", "simplification",   # L2G
@@ -180,7 +185,7 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
           on_epoch: Callable[[pd.DataFrame], None] | None = None,
           temperature_lr: float | None = None, device: str | torch.device = "cpu",
           val_every: int = 1, schedule: str = "step", warmup: float = 0.0, lr_final: float = 0.0,
-          optimizer: str = "adam", momentum: float = 0.9) -> pd.DataFrame:
+          optimizer: str = "adam", momentum: float = 0.9, replicas=None) -> pd.DataFrame:
     """Train `model` and write its checkpoint; returns the per-epoch history.
 
     `fingerprint` (everything the run depends on) is stored with the resume state; a
@@ -192,13 +197,22 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
     step's); `optimizer` is adam or sgd (with `momentum`).  `val_set` is validated after
     every `val_every`-th epoch and
     after the last (the history's ``val_`` columns are NaN in between); validation draws
-    from its own generators, so it never changes what is trained.
+    from its own generators, so it never changes what is trained.  `replicas`
+    (:class:`l2g.parallel.Replicas`) trains data-parallel: each replica steps through its
+    share of every epoch's views and the gradients are averaged; only the lead replica
+    validates, logs and writes files.
     """
+    rank, world = (replicas.rank, replicas.world) if replicas is not None else (0, 1)
+    lead = rank == 0
+    if views_per_epoch % world:
+        raise ValueError(f"views_per_epoch ({views_per_epoch}) must be a multiple of the {world} training processes")
+    steps_per_epoch = views_per_epoch // world
     fingerprint = dict(fingerprint or {}, epochs=epochs, views_per_epoch=views_per_epoch, lr=lr,
                        weight_decay=weight_decay, lr_halve_every=lr_halve_every, seed=seed,
                        temperature_lr=temperature_lr, schedule=schedule,
                        **({"warmup": warmup, "lr_final": lr_final} if schedule != "step" else {}),
-                       optimizer=optimizer, **({"momentum": momentum} if optimizer == "sgd" else {}))
+                       optimizer=optimizer, **({"momentum": momentum} if optimizer == "sgd" else {}),
+                       **({"processes": world} if world > 1 else {}))
     device = resolve_device(device) if isinstance(device, str) else device
     model.to(device)
     checkpoint = Path(checkpoint)
@@ -208,9 +222,9 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
     final_ratio = lr_final / lr if lr else 0.0
 
     def main_rate(step: int) -> float:
-        return lr_factor(step, views_per_epoch, epochs, schedule, lr_halve_every, warmup, final_ratio)
+        return lr_factor(step, steps_per_epoch, epochs, schedule, lr_halve_every, warmup, final_ratio)
 
-    # stepped once per training step (one view), so a schedule can change within an epoch
+    # stepped once per training step (one view per replica), so a schedule can change within an epoch
     scheduler = torch.optim.lr_scheduler.LambdaLR(opt, [main_rate, lambda step: 1.0][:n_groups])
     history: list[dict] = []
     start = 0
@@ -225,31 +239,46 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
             if extra.get("rng_state") is not None:
                 model.set_rng_state(extra["rng_state"])
             history, start = extra["history"], extra["epoch"]
-            print(f"resuming {checkpoint.name} after epoch {start}")
+            if lead:
+                print(f"resuming {checkpoint.name} after epoch {start}")
         except (ValueError, KeyError, RuntimeError) as exc:
             print(f"ignoring unusable resume file {resume} ({exc}); starting afresh")
             history, start = [], 0
+    if replicas is not None:
+        replicas.same_start(model)
     model.train()
     t_run = time.perf_counter()
+    progress = progress and lead
     for epoch in range(start, epochs):
         rng = np.random.default_rng([seed, epoch])
         torch.manual_seed(seed * 100003 + epoch)
         order = rng.choice(len(train_set), size=views_per_epoch, replace=views_per_epoch > len(train_set))
+        if world > 1:       # this replica's share, with draws of its own (a function of seed, epoch, rank)
+            order = order[rank::world]
+            rng = np.random.default_rng([seed, epoch, rank])
+            torch.manual_seed(seed * 100003 + epoch + 7919 * rank)
+            if hasattr(model, "set_rng_state"):
+                model.set_rng_state(np.random.default_rng([seed, epoch, rank, 5]).bit_generator.state)
         rows, rates, t0 = [], [], time.perf_counter()
         bar = tqdm(order, desc=f"epoch {epoch + 1}/{epochs}", disable=not progress, leave=False)
         for i in bar:
             out = model.loss(train_set.example(int(i), rng))
-            if not torch.isfinite(out["total"]):
-                raise FloatingPointError(f"non-finite loss at epoch {epoch + 1}: "
-                                         f"{ {k: float(v) for k, v in _as_floats(out).items()} }")
+            if replicas is None and not torch.isfinite(out["total"]):
+                _non_finite(epoch, out)
             opt.zero_grad(set_to_none=True)
             out["total"].backward()
+            if replicas is not None and not np.isfinite(replicas.average(model, out["total"])):
+                _non_finite(epoch, out)      # on every replica at the same step
             rates.append(opt.param_groups[0]["lr"])
             opt.step()
             scheduler.step()
             ckpt.flush_tiny_(model)
             rows.append(_as_floats(out))
             bar.set_postfix(loss=f"{rows[-1]['total']:.3f}")
+        if replicas is not None:
+            rows = replicas.gather(rows)
+            if not lead:
+                continue
         record = {"epoch": epoch + 1, "lr": rates[0],        # the rate of the epoch's first step
                   "seconds": time.perf_counter() - t0,
                   **{f"train_{k}": v for k, v in _mean_terms(rows).items()}}
@@ -266,6 +295,8 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
         if on_epoch is not None:
             on_epoch(pd.DataFrame(history))
     model.to("cpu")
+    if not lead:
+        return pd.DataFrame(history)
     module.save_checkpoint(model, checkpoint, extra={"epoch": epochs, "history": history, "method": method,
                                                      "fingerprint": fingerprint})
     resume.unlink(missing_ok=True)
@@ -353,22 +384,29 @@ def epoch_rates(params: Params, method: str) -> np.ndarray:
     """The main rate of each epoch's first step, as a run's history records it (``lr``)."""
     kw = optimisation(params, method)
     ratio = kw["lr_final"] / kw["lr"] if kw["lr"] else 0.0
-    return np.array([kw["lr"] * lr_factor(e * kw["views_per_epoch"], kw["views_per_epoch"], kw["epochs"],
-                                          kw["schedule"], kw["lr_halve_every"], kw["warmup"], ratio)
-                     for e in range(kw["epochs"])])
+    steps = kw["views_per_epoch"] // params.train.processes      # one view per replica per step
+    return np.array([kw["lr"] * lr_factor(e * steps, steps, kw["epochs"], kw["schedule"], kw["lr_halve_every"],
+                                          kw["warmup"], ratio) for e in range(kw["epochs"])])
 
 
 def run_configuration(params: Params, run: str, data_root: str | Path, encoder_path: str | Path,
-                      checkpoint: str | Path, progress: bool = True, on_epoch=None):
+                      checkpoint: str | Path, progress: bool = True, on_epoch=None, replicas=None):
     """Train one entry of `train.configurations` on the benchmark; returns (model, history).
 
     Validation runs every `epochs_factor` epochs, so every method gets `train.epochs`
-    validation points, one per `epochs_factor x views_per_epoch` training views.
+    validation points, one per `epochs_factor x views_per_epoch` training views.  With
+    ``train.processes > 1`` the run is data-parallel (:mod:`l2g.parallel`): this process
+    leads and spawns the other replicas, each with ``threads // processes`` threads.
     """
     from l2g.data.layout import GPNetData
 
     t = params.train
-    torch.set_num_threads(t.threads)
+    if t.processes > 1 and replicas is None:
+        from l2g.parallel import run_replicated
+        return run_replicated(t.processes, max(1, t.threads // t.processes), run_configuration,
+                              (params, run, data_root, encoder_path, checkpoint),
+                              lead_kwargs=dict(progress=progress, on_epoch=on_epoch))
+    torch.set_num_threads(t.threads if replicas is None else max(1, t.threads // t.processes))
     configuration = t.configurations[run]
     data = GPNetData(data_root)
     train_shapes, val_shapes = split_validation(data.train_shapes, t.val_objects, params.seed)
@@ -385,7 +423,7 @@ def run_configuration(params: Params, run: str, data_root: str | Path, encoder_p
     method = configuration["method"]
     history = train(model, method, train_set, val_set, **optimisation(params, method),
                     seed=params.seed, checkpoint=checkpoint, progress=progress, on_epoch=on_epoch,
-                    device=t.device, val_every=epochs_factor(params, method), fingerprint={
+                    device=t.device, val_every=epochs_factor(params, method), replicas=replicas, fingerprint={
                         "run": run, "configuration": configuration, "n_points": t.n_points,
                         "cls_grasps": t.cls_grasps, "cls_positive_ratio": t.cls_positive_ratio,
                         "model": dict(getattr(model, "config", {})), "train_shapes": train_shapes})
