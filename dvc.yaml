@@ -348,6 +348,8 @@ stages:
           cache: false
       - reports/${benchmark}/empty_views.csv:
           cache: false
+      - reports/${benchmark}/training.csv:
+          cache: false
       - reports/${benchmark}/claims.csv:
           cache: false
       - reports/${benchmark}/tables.md:

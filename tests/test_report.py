@@ -108,6 +108,10 @@ def _write_evaluations(study: Study, runs, seed: int = 0, offset: float = 0.0) -
         nms = v.assign(protocol="without_nms_top100" if gp else "with_gpnet_nms")
         extra = [] if gp else [v.assign(protocol="midpoint_vs_pose")]
         pd.concat([v, sym, nms, *extra]).to_csv(study.evaluation_csv(run, seed, "test", "protocols"), index=False)
+        history = study.training_csv("gpnet" if gp else "l2g", run, seed)
+        history.parent.mkdir(parents=True, exist_ok=True)
+        pd.DataFrame({"epoch": range(1, 21), "seconds": 3.0, "train_total": np.linspace(2.0, 1.0, 20)}).to_csv(
+            history, index=False)
     pd.DataFrame([{"method": "GPNet", "run": "gpnet_pointnet2", "min_s": 0.5, "max_s": 1.5, "mean_s": 1.0,
                    "machine": "test"}, {"method": "L2G", "run": "l2g_deco", "min_s": 0.01, "max_s": 0.03,
                                         "mean_s": 0.02, "machine": "test"}]).to_csv(study.timing, index=False)

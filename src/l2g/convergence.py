@@ -4,10 +4,13 @@ One rule for every method.  A training history (one row per epoch) is split into
 tenths; the **last-fifth change** is the relative change of the training loss (the
 method's total, ``train_total``) between the mean of the tenth that ends at 80 % of the
 run and the mean of the last tenth.  A run is **converged** when that change is smaller
-than :data:`FLAT` (2 %) in magnitude.  Windows of a tenth rather than a fixed number of
-epochs keep the rule's noise the same at every budget: one view per step makes an
-epoch's mean loss noisy (L2G-DeCo's total: ~6 % from epoch to epoch at 100 views), a
-tenth of a 36,000-view run averages 3,600 views.  The original L2G's log moves 1.3 %
+than :data:`FLAT` (2 %) in magnitude.  A window is a tenth of the run but at least
+:data:`MIN_WINDOW` epochs, so a run needs ``5 x MIN_WINDOW`` epochs to be judged
+(GPNet's 12 default epochs are too few: NaN, "not decided").  One view per step makes
+an epoch's mean loss noisy: in the 36,000-view L2G-DeCo run the total moves about 6.6 %
+from epoch to epoch, so a tenth (36 epochs) has about 1.1 % of noise and the change
+between two tenths about 1.6 % (one standard deviation): the rule is a coarse one, and
+a run near the threshold is read with its seeds.  The original L2G's log moves 1.3 %
 over its last fifth.
 
 An annealed schedule (``train.schedule: cosine``) slows every run at its end, so the
@@ -23,16 +26,18 @@ import pandas as pd
 FLAT = 0.02
 #: The loss the rule reads: each method's total training loss.
 LOSS = "train_total"
-#: The fewest epochs with two disjoint tenths to compare.
-MIN_EPOCHS = 10
+#: The fewest epochs a window averages (one epoch alone is noise: ~6 % at 100 views).
+MIN_WINDOW = 3
+#: The fewest epochs with two disjoint windows to compare.
+MIN_EPOCHS = 5 * MIN_WINDOW
 
 
 def windows(n_epochs: int) -> tuple[range, range]:
     """The two windows the rule compares, as 1-based epoch numbers: the tenth ending at
-    80 % of the run and the last tenth (each at least one epoch)."""
+    80 % of the run and the last tenth (each at least MIN_WINDOW epochs)."""
     if n_epochs < MIN_EPOCHS:
         raise ValueError(f"the convergence rule needs at least {MIN_EPOCHS} epochs, got {n_epochs}")
-    width = max(1, int(round(n_epochs / 10)))
+    width = max(MIN_WINDOW, int(round(n_epochs / 10)))
     end = int(round(0.8 * n_epochs))
     return range(end - width + 1, end + 1), range(n_epochs - width + 1, n_epochs + 1)
 

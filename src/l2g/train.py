@@ -248,6 +248,7 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
         replicas.same_start(model)
     model.train()
     t_run = time.perf_counter()
+    elapsed_before = history[-1].get("elapsed", 0.0) if history else 0.0    # a resumed run's earlier time
     progress = progress and lead
     for epoch in range(start, epochs):
         rng = np.random.default_rng([seed, epoch])
@@ -284,6 +285,8 @@ def train(model, method: str, train_set: ViewDataset, val_set: ViewDataset | Non
                   **{f"train_{k}": v for k, v in _mean_terms(rows).items()}}
         if val_set is not None and ((epoch + 1) % max(val_every, 1) == 0 or epoch + 1 == epochs):
             record.update({f"val_{k}": v for k, v in validate(model, val_set, seed).items()})
+        # wall-clock since the run began, validation and the previous epochs' saving included
+        record["elapsed"] = elapsed_before + time.perf_counter() - t_run
         history.append(record)
         if progress:
             tqdm.write(epoch_line(record))

@@ -44,7 +44,7 @@ from l2g.report.files import key_metrics, save_figure, write_csv, write_metrics,
 from l2g.report.markdown import (closer_protocol, count_fair_intro, count_fair_markdown, empty_views_markdown,
                                  figures_note, markdown_table, notes_markdown, objects_without_positives_markdown,
                                  pct, pp, protocol_markdown, protocols_intro, shaped_markdown, table_5_4_markdown,
-                                 timing_markdown, verdict_cell)
+                                 timing_markdown, training_markdown, verdict_cell)
 from l2g.report.names import COLUMN_NAMES, METRIC_NAMES, NAN4, TOPS
 from l2g.report.outcomes import (OUTCOMES, diagnostics_markdown, object_outcomes, outcomes_by_object,
                                  outcomes_markdown, plot_outcomes_by_object, precision_diagnostics)
@@ -52,7 +52,7 @@ from l2g.report.runs import (HEADLINE, Evaluations, Runs, mean_precision, read_e
                              read_seeds, study_runs)
 from l2g.report.tables import (PROTOCOL_NAMES, PROTOCOLS, count_fair_table, empty_view_table,
                                measured_timing_table, objects_without_positives, protocol_table, report_tables,
-                               results_table, timing_table)
+                               results_table, timing_table, training_table)
 from l2g.report.thesis import THESIS_5_3, THESIS_CSV, THESIS_MACHINE, load_thesis, thesis_by_name
 from l2g.report.verdicts import build_claims, claims_markdown, report_claims, summary_line, verdicts_markdown
 
@@ -67,6 +67,7 @@ def build_report(params, study, out_dir: str | Path | None = None) -> dict:
     evaluations = read_evaluations(study, runs, params.seeds)
     claims = report_claims(params, runs, evaluations.per_view, evaluations.timing_per_object, thesis)
     tables = report_tables(runs, evaluations, thesis, claims)
+    tables["training"] = ("Training: length and convergence", training_table(params, study, runs))
     sections = report_sections(params, runs, tables, claims, evaluations.objects)
     out_dir = Path(out_dir) if out_dir is not None else study.reports
     (out_dir / "table_5_4.csv").unlink(missing_ok=True)   # a table the runs no longer make leaves nothing behind
@@ -98,6 +99,7 @@ def report_sections(params, runs: Runs, tables: dict, claims: list, objects) -> 
         protocols_intro(title["protocols"], table["protocols"], table["table_5_1"], l2g),
         protocol_markdown(table["protocols"]),
         empty_views_markdown(table["empty_views"], title["empty_views"]),
+        training_markdown(table["training"], title["training"]),
         *no_positives,
         claims_markdown(claims, len(params.seeds)),
     ]

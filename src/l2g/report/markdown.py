@@ -164,6 +164,18 @@ def closer_protocol(protocols: pd.DataFrame, t51: pd.DataFrame, run: str) -> dic
 
 
 # --------------------------------------------------------------------------- what the averages leave out
+def training_markdown(training: pd.DataFrame, title: str) -> str:
+    """Each run's training and whether its loss is flat by the study's rule."""
+    rows = [[r.run, r.seed, r.epochs, f"{r.views:,}", "-" if pd.isna(r.minutes) else f"{r.minutes:.0f}",
+             "-" if pd.isna(r.last_fifth_change) else f"{100 * r.last_fifth_change:+.1f} %",
+             "yes" if r.converged else "**no**"] for r in training.itertuples()]
+    return (f"## {title}\n\nThe study's rule (`l2g.convergence`): a run is converged when its total training "
+            "loss changes by less than 2 % between the tenth of the run ending at 80 % of its epochs and the "
+            "last tenth. Minutes: wall-clock of the training loop, validation included.\n\n"
+            + markdown_table(["run", "seed", "epochs", "views", "minutes", "last-fifth change", "converged"], rows)
+            + "\n")
+
+
 def empty_views_markdown(empty: pd.DataFrame, title: str) -> str:
     return (f"### {title}\n\nLeft out of the headline averages (GPNet's protocol).\n\n" + markdown_table(
         ["run", "split", "views", "empty views", "empty rate (%)"],

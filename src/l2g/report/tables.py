@@ -10,7 +10,7 @@ from l2g import claims as C
 from l2g.machine import machine_description
 from l2g.metrics import COUNT_COLUMNS, METRICS, summarize
 from l2g.report.names import NAN4, TOPS
-from l2g.report.runs import Evaluations, Runs
+from l2g.report.runs import Evaluations, Runs, read_output
 from l2g.report.thesis import THESIS_5_3, THESIS_MACHINE, thesis_by_name
 from l2g.sim.protocol import Status
 
@@ -40,6 +40,26 @@ def report_tables(runs: Runs, evaluations: Evaluations, thesis: dict,
                         empty_view_table({(runs.name(r), s): pv for (r, s), pv in per_view.items()})),
         "claims": ("Claims", C.claims_table(claims)),
     }
+
+
+def training_table(params, study, runs: Runs) -> pd.DataFrame:
+    """Each run's training, seed by seed: its epochs, views, wall-clock minutes (validation
+    included; the history's ``elapsed``, else the sum of its epochs' ``seconds``), schedule,
+    and the study's convergence rule on it (:mod:`l2g.convergence`)."""
+    from l2g.convergence import is_converged, last_fifth_change
+    rows = []
+    for run in runs.names:
+        method = params.train.configurations[run]["method"]
+        for seed in params.seeds:
+            h = read_output(study.training_csv(method, run, seed))
+            if "elapsed" in h and h["elapsed"].notna().all():
+                seconds = h["elapsed"].iloc[-1]
+            else:       # a history from before the elapsed column: the training loop alone
+                seconds = h["seconds"].sum() if "seconds" in h else float("nan")
+            rows.append({"run": runs.name(run), "run_id": run, "seed": int(seed), "epochs": len(h),
+                         "views": len(h) * params.train.views_per_epoch, "minutes": float(seconds) / 60,
+                         "last_fifth_change": last_fifth_change(h), "converged": is_converged(h)})
+    return pd.DataFrame(rows)
 
 
 # --------------------------------------------------------------------------- Tables 5.1-5.4
