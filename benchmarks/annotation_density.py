@@ -17,14 +17,14 @@ their annotations and every view stay as they are.  It then trains ``--run`` on 
 copy with params.yaml's default settings and the training seed ``--seed`` (default
 params.yaml's), and scores it beside ``--baseline`` (default the pipeline's
 ``models/procedural/<run>_seed0.pt``; for another seed, the same run trained on the default annotation
-with that seed, e.g. ``benchmarks/seed_variance.py``'s ``/tmp/l2g_seeds/<run>_seed1.pt``)
+with that seed, e.g. the pipeline's ``models/procedural/<run>_seed1.pt`` from ``dvc exp run -S 'seeds=[0,1]'``)
 on the same test clouds in simulation, as the evaluation stage does.
 
 Simulation success does not depend on the annotations; coverage does (on the test
 objects, whose annotations are unchanged).  The validation objects are training
 objects, so their BCE and recall are measured against denser labels and are not
-comparable.  The seed spread of the default run is in the README
-(``benchmarks/seed_variance.py``).  An interrupted run resumes: annotated objects are
+comparable.  The seed spread of the default run is the pipeline's (params.yaml ``seeds``,
+docs/findings.md "Seed variance").  An interrupted run resumes: annotated objects are
 listed in ``--out``/annotated.txt, and training resumes from its checkpoint.
 This diagnoses our reproduction; it is not a setting chosen on the test objects.
 """
@@ -41,17 +41,39 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import trimesh
+import torch
 from tqdm.auto import tqdm
 
+from l2g import metrics
 from l2g.config import load_params
 from l2g.data.annotation import annotate
 from l2g.data.layout import GPNetData, write_annotations
+from l2g.evaluate import score_records, simulated_predictions
 from l2g.objects.loader import object_mass, read_obj_parts
 from l2g.sim import Status
 from l2g.train import load_model, run_configuration
-from seed_variance import COLUMNS, VALIDATION, test_records, test_scores
 
 FIELDS = ("centers", "quats", "widths", "contacts", "cos", "success", "status")
+COLUMNS = [f"{m}@{k}" for m in ("sim", "cov") for k in metrics.TOP_PERCENTS]
+VALIDATION = ("val_bce", "val_cls_recall")
+
+
+def test_records(model, method: str, params, data: GPNetData, label: str) -> list[dict]:
+    """One model's simulated predictions on the test views, as the evaluation stage makes them."""
+    e = params.evaluate
+    torch.set_num_threads(params.train.threads)
+    print(f"{label}: predicting and simulating", flush=True)
+    return simulated_predictions(model, method == "gpnet", data, data.test_shapes, e.views, e.n_points,
+                                 params.seed, e.workers, desc=f"{label} predicting")[0]
+
+
+def test_scores(records: list[dict], data: GPNetData) -> dict:
+    """Headline metrics of test_records' output, as `evaluate.evaluate_run` scores them."""
+    summary = metrics.summarize(score_records(records, data)[0])
+    row = {f"sim@{k}": summary.loc["simulation_success", f"top{k}"] for k in metrics.TOP_PERCENTS}
+    row |= {f"cov@{k}": summary.loc["coverage", f"top{k}"] for k in metrics.TOP_PERCENTS}
+    row["grasps"] = float(np.mean([len(r["centers"]) for r in records]))
+    return row
 
 
 def densify(job: tuple) -> dict:
@@ -109,7 +131,7 @@ def main() -> None:
     seed = params.seed if args.seed is None else args.seed
     if seed != params.seed and args.baseline is None:
         raise SystemExit(f"--seed {seed} needs --baseline: {args.run} trained on the default annotation with seed "
-                         f"{seed} (benchmarks/seed_variance.py --runs {args.run} --seeds {seed} writes one)")
+                         f"{seed} (dvc exp run -S 'seeds=[0,{seed}]' writes models/procedural/{args.run}_seed{seed}.pt)")
     if args.run not in params.train.configurations:
         raise SystemExit(f"unknown run {args.run!r}: choose from {sorted(params.train.configurations)}")
     if args.extra_pairs < 1:

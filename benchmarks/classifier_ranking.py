@@ -70,7 +70,7 @@ def main() -> None:
     ap.add_argument("--objects", default="test", choices=["test", "validation", "train"])
     ap.add_argument("--model", default=None,
                     help="a checkpoint of that run trained elsewhere (default: models/procedural/<run>_seed0.pt), "
-                         "e.g. benchmarks/seed_variance.py's")
+                         "e.g. a learning-curve point's models/procedural/variants/x2/<run>_seed0.pt")
     ap.add_argument("--data", default="data/procedural/benchmark")
     args = ap.parse_args()
     params = load_params()

@@ -13,15 +13,15 @@ is the process CPU time of a step, all threads together) and the
 projected training time of ``epochs x views_per_epoch`` steps at the median (L2G:
 ``l2g.epochs_factor`` times the epochs, as the pipeline trains it).
 
-    python benchmarks/training.py --state /tmp/l2g_seeds/l2g_deco_x12_seed0.pt.resume [--steps 100]
+    python benchmarks/training.py --state models/procedural/variants/x4/l2g_deco_seed0.pt.resume [--steps 100]
 
 Instead times training steps from a long run's resume state (the weights and Adam's
 moments as saved, nothing flushed at load) under each rule for tiny weights, applied
 after every step (``l2g.models.checkpoint.flush_tiny_``): none, the subnormal ones only
 (|w| < 1.2e-38, the rule before eb461e7) and |w| < 1e-30 (the training loop's rule).  A
 resume file stays beside the checkpoint while a run is unfinished (and is deleted when it
-finishes): stop ``benchmarks/seed_variance.py --runs l2g_deco --epochs-factors 12`` after
-epoch ~100 and copy it.
+finishes): stop a learning-curve point of budget 4 (``dvc exp run -S 'curve.budgets=[4]'``,
+144 L2G epochs) after epoch ~100 and copy it.
 """
 from __future__ import annotations
 

@@ -9,8 +9,8 @@ REPO = Path(__file__).parents[1]
 
 @pytest.fixture
 def load_script():
-    """A loader for the repository's files outside the package (scripts/, examples/):
-    ``load_script("scripts/compare_runs.py")`` gives that file as a module."""
+    """A loader for the repository's files outside the package (benchmarks/, examples/):
+    ``load_script("benchmarks/proposal_labels.py")`` gives that file as a module."""
     def load(relative: str):
         path = REPO / relative
         spec = importlib.util.spec_from_file_location(path.stem, path)

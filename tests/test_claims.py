@@ -400,27 +400,27 @@ def test_the_claims_csv_keeps_every_field_and_the_claims_order(tmp_path):
         assert (got.text, got.rule, got.unit, got.verdict) == (want.text, want.rule, want.unit, want.verdict)
         assert [dataclasses.astuple(q) for q in got.quantities] == [dataclasses.astuple(q) for q in want.quantities]
 
-def test_compare_runs_script_reads_seeds_from_names_and_uses_the_claims_bootstrap(tmp_path, capsys, load_script):
-    """scripts/compare_runs.py: A better than B by 20 points on every object is "above" at every
-    k; B's two seeds are averaged; a file whose name carries no seed is refused."""
-    script = load_script("scripts/compare_runs.py")
+def test_compare_runs_averages_seeds_as_the_claims_and_pairs_the_objects():
+    """compare_runs (l2g compare): A better than B by 20 points on every object is "above" at
+    every metric and k; B's two seeds are averaged (seed mean of object means, an object
+    one seed leaves empty left out of that seed); each row is paired_difference's."""
     rng = np.random.default_rng(0)
-    base = rng.uniform(0.2, 0.7, size=12)
-
-    def write(name, values):
-        rows = [{"shape": f"s{i}", "view": v, "metric": m, **{c: values[i] for c in PERCENT_COLUMNS}}
-                for i in range(12) for v in range(2) for m in METRICS]
-        pd.DataFrame(rows).to_csv(tmp_path / name, index=False)
-        return str(tmp_path / name)
-
-    a = [write("a_seed0_test.csv", base + 0.2)]
-    b = [write("b_seed0_test.csv", base + 0.05), write("b_seed3_test.csv", base - 0.05)]
-    table = script.compare(script.read_run(a), script.read_run(b))
-    assert list(table["k"]) == list(PERCENT_COLUMNS)
-    assert np.allclose(table["A - B"], 20.0) and np.allclose(table["A"], 100 * (base.mean() + 0.2))
+    base = rng.uniform(0.2, 0.7, size=len(SHAPES))
+    a = per_view(lambda m, c, i: base[i] + 0.2).assign(seed=0)
+    b = pd.concat([per_view(lambda m, c, i: base[i] + 0.05).assign(seed=1),
+                   per_view(lambda m, c, i: base[i] - 0.05).assign(seed=3)], ignore_index=True)
+    table = C.compare_runs(a, b, seed=0, n_boot=200)
+    assert list(zip(table["metric"], table["column"])) == [(m, c) for m in METRICS for c in PERCENT_COLUMNS]
+    assert np.allclose(table["difference"], 0.2) and np.allclose(table["a"], base.mean() + 0.2)
+    assert np.allclose(table["b"], base.mean()) and np.allclose(table["a"] - table["b"], table["difference"])
     assert (table["low"] > 0).all() and set(table["side"]) == {"above"}
-    assert script.main(["--a", *b, "--b", *a]) == 0 and "below" in capsys.readouterr().out
-    with pytest.raises(SystemExit, match="no _seed<k>_"):
-        script.read_run([write("a_test.csv", base)])
-    with pytest.raises(SystemExit, match="same seed"):
-        script.read_run([a[0], a[0]])
+    assert set(C.compare_runs(b, a, seed=0, n_boot=200)["side"]) == {"below"}
+    one = C.compare_runs(a, b, 0, metrics=["coverage"], columns=["top10"], n_boot=200)
+    want = C.paired_difference(C.per_object(a, "coverage", "top10"), C.per_object(b, "coverage", "top10"), 0, 200)
+    assert len(one) == 1 and tuple(one.loc[0, ["difference", "low", "high"]]) == pytest.approx(want)
+    # seed 3 leaves the first object without a grasp: that seed's mean is over the others
+    holed = b.copy()
+    holed.loc[(holed["seed"] == 3) & (holed["shape"] == SHAPES[0]), PERCENT_COLUMNS] = np.nan
+    got = C.compare_runs(a, holed, 0, metrics=["simulation_success"], columns=["top10"], n_boot=200).loc[0, "b"]
+    assert got == pytest.approx(((base + 0.05).mean() + (base[1:] - 0.05).mean()) / 2)
+    assert C.run_mean(C.per_object(holed, "simulation_success", "top10")) == pytest.approx(got)

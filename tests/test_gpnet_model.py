@@ -577,10 +577,10 @@ def test_checkpoint_round_trip(tmp_path):
 
 
 def test_denser_annotation_only_turns_negatives_into_positives(load_script):
-    """scripts/proposal_labels.py: the same annotation twice finds no hidden positive; the
+    """benchmarks/proposal_labels.py: the same annotation twice finds no hidden positive; the
     first half of the grasps against all of them finds some, and keeps every positive."""
     from types import SimpleNamespace
-    script = load_script("scripts/proposal_labels.py")
+    script = load_script("benchmarks/proposal_labels.py")
     pts, batch = cylinder_view(n_grasps=800)
     full = {"centers": batch["gt_centers"].numpy().astype(np.float64),
             "quats": batch["gt_quats"].numpy().astype(np.float64),

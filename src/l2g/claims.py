@@ -231,6 +231,28 @@ def paired_ratio(a, b, seed: int, n_boot: int = N_BOOT) -> tuple[float, float, f
     return _bootstrap([a, b], [0, 1], lambda x, y: x / y, seed, n_boot)
 
 
+def run_mean(values: pd.Series | pd.DataFrame) -> float:
+    """A run's average as the claims take it (:func:`per_object`'s output): the mean over
+    its seeds of each seed's mean over the objects, NaN left out."""
+    (array,), n = _aligned(values)
+    return float(_seed_means(array, np.arange(n)[None], np.arange(len(array))[None])[0])
+
+
+def compare_runs(a: pd.DataFrame, b: pd.DataFrame, seed: int, metrics=METRICS, columns=PERCENT_COLUMNS,
+                 n_boot: int = N_BOOT) -> pd.DataFrame:
+    """Run a against run b (per-view rows, a ``seed`` column for several seeds), one row per
+    metric and column: metric, column, a, b (:func:`run_mean`), difference (a - b), low,
+    high (:func:`paired_difference`'s interval) and side (of 0, :attr:`Quantity.side`); fractions."""
+    rows = []
+    for metric in metrics:
+        for column in columns:
+            sa, sb = per_object(a, metric, column), per_object(b, metric, column)
+            q = Quantity(f"{metric}, {column}", *paired_difference(sa, sb, seed, n_boot))
+            rows.append({"metric": metric, "column": column, "a": run_mean(sa), "b": run_mean(sb),
+                         "difference": q.estimate, "low": q.low, "high": q.high, "side": q.side})
+    return pd.DataFrame(rows)
+
+
 def drop_difference(a: pd.DataFrame, b: pd.DataFrame, seed: int, first: str = "top10", last: str = "top100",
                     n_boot: int = N_BOOT) -> tuple[float, float, float]:
     """(drop of b) - (drop of a), drop = simulation success at `first` minus at `last`;

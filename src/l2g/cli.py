@@ -53,6 +53,16 @@ gpnet-splits  write GPNet's train / test split files into a GPNet-simulator ``gp
 
     python -m l2g gpnet-splits DIR [--overwrite]
 
+compare    two evaluated runs side by side from the committed CSVs (no model or data needed)::
+
+    python -m l2g compare [--benchmark NAME] [--split test|shift] [--metric M] [--root DIR] A B
+
+    A, B: ``RUN`` (every seed evaluated), ``RUN_seedK`` or either after ``VARIANT/`` (a
+    folder of ``reports/<benchmark>/variants/``).  Reads ``reports/<benchmark>/[variants/
+    <variant>/]eval/<run>_seed<k>_<split>.csv`` and ``.../train/<method>/<run>_seed<k>.csv``;
+    prints each run's seeds, epochs and views without a grasp, then per metric and top k %
+    each run's mean, A - B and its 95 % bootstrap interval (:func:`l2g.claims.compare_runs`).
+
 Bad input (a missing file or key, wrong shapes, NaN, non-unit quaternions, unknown
 shape names, an object that does not load) prints one line ``error: ...`` on stderr
 and exits with status 2.
@@ -64,7 +74,9 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+import re
 import sys
+import textwrap
 
 import numpy as np
 
@@ -194,6 +206,129 @@ def _run_gpnet_splits(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- compare
+#: The order ``compare`` prints the metrics in: the README's (simulation success first).
+COMPARE_METRICS = ("simulation_success", "coverage", "rule_based_success")
+_RUN_SPEC = re.compile(r"(?:(?:variants/)?(?P<variant>[^/]+)/)?(?P<run>[^/]+?)(?:_seed(?P<seed>\d+))?")
+
+
+def _add_compare(sub) -> None:
+    p = sub.add_parser(
+        "compare", help="two evaluated runs side by side, A - B with its bootstrap interval (committed CSVs)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="""\
+Compare two evaluated runs from the CSVs the pipeline commits; no model or data needed.
+Reads, for each seed of each run:
+  reports/<benchmark>/[variants/<variant>/]eval/<run>_seed<k>_<split>.csv   (per view)
+  reports/<benchmark>/[variants/<variant>/]train/<method>/<run>_seed<k>.csv (training)
+Prints each run's seeds, training epochs and views without a grasp, then per metric
+and top k % each run's mean (over its seeds of each seed's mean over the objects;
+views without a grasp left out, as the headline), A - B and its 95 % bootstrap
+interval as the report's claims draw it (the objects resampled, the same for A and B;
+each run's seeds resampled apart; fixed seed): above / below when the whole interval
+is on that side of 0.""",
+        epilog="""\
+examples:
+  l2g compare --benchmark gpnet l2g_deco gpnet_pointnet2            # three seeds each
+  l2g compare --benchmark gpnet l2g_deco_seed0 gpnet_pointnet2_seed0
+  l2g compare --benchmark gpnet \\
+      x10_l2g.classifier_fusion-before_pool_l2g.init-kaiming/l2g_deco x10/gpnet_pointnet2""")
+    p.add_argument("a", metavar="A", help="run A: RUN (every seed evaluated), RUN_seedK (one seed), or either "
+                   "after VARIANT/ (a folder of reports/<benchmark>/variants/, e.g. x10: the learning curve's "
+                   "10x points)")
+    p.add_argument("b", metavar="B", help="run B, in the same forms (A - B is printed)")
+    p.add_argument("--benchmark", default=None,
+                   help="the benchmark whose reports/<benchmark>/ is read (default: params.yaml's benchmark)")
+    p.add_argument("--split", choices=("test", "shift"), default="test",
+                   help="test objects (default) or the domain-shift objects")
+    p.add_argument("--metric", choices=COMPARE_METRICS, action="append", default=None,
+                   help="a metric to print (repeatable; default all three)")
+    p.add_argument("--root", type=pathlib.Path, default=pathlib.Path("."),
+                   help="the checkout whose reports/ and params.yaml are read (default: .)")
+    p.set_defaults(func=_run_compare)
+
+
+def _compare_benchmark(args) -> str:
+    if args.benchmark:
+        return args.benchmark
+    import yaml
+    params = args.root / "params.yaml"
+    if not params.is_file():
+        raise UsageError(f"{params}: no such file to take the benchmark from; name it with --benchmark")
+    return str((yaml.safe_load(params.read_text()) or {}).get("benchmark") or "procedural")
+
+
+def _compare_run(spec: str, benchmark: str, root: pathlib.Path, split: str):
+    """(label, per-view rows with a ``seed`` column, training histories by seed) of one run spec."""
+    import difflib
+
+    from l2g.report.runs import evaluated_runs, read_history, read_seeds
+    from l2g.study import Study
+
+    match = _RUN_SPEC.fullmatch(spec)
+    if not match:
+        raise UsageError(f"{spec!r}: not a run (RUN, RUN_seedK, VARIANT/RUN or VARIANT/RUN_seedK)")
+    variant, run = match.group("variant") or "", match.group("run")
+    study = Study(benchmark, root, variant)
+    base = Study(benchmark, root).reports
+    if not base.is_dir():
+        there = sorted(d.name for d in base.parent.iterdir() if d.is_dir()) if base.parent.is_dir() else []
+        raise UsageError(f"{base}: no such benchmark folder (there: {', '.join(there) or 'none'})")
+    if variant and not study.reports.is_dir():
+        there = sorted(d.name for d in (base / "variants").glob("*") if d.is_dir())
+        raise UsageError(f"{study.reports}: no such variant (variants there: {', '.join(there) or 'none'})")
+    runs = evaluated_runs(study, split)
+    if run not in runs:
+        close = difflib.get_close_matches(run, list(runs), n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise UsageError(f"no run {run!r} evaluated on the {split} objects in {study.eval_dir} "
+                         f"({hint}runs there: {', '.join(runs) or 'none'})")
+    seeds = runs[run]
+    if match.group("seed") is not None:
+        seed = int(match.group("seed"))
+        if seed not in seeds:
+            raise UsageError(f"{study.evaluation_csv(run, seed, split)}: missing "
+                             f"({run}'s seeds there: {', '.join(map(str, seeds))})")
+        seeds = [seed]
+    histories = {s: read_history(study, run, s) for s in seeds}
+    return f"{variant}/{run}" if variant else run, read_seeds(study, run, seeds, split), histories
+
+
+def _run_compare(args) -> int:
+    from l2g.claims import LEVEL, N_BOOT, compare_runs
+    from l2g.report.tables import empty_view_table
+
+    benchmark = _compare_benchmark(args)
+    runs = [_compare_run(spec, benchmark, args.root, args.split) for spec in (args.a, args.b)]
+    shapes = [set(per_view["shape"]) for _, per_view, _ in runs]
+    if shapes[0] != shapes[1]:
+        raise UsageError(f"A and B were evaluated on different {args.split} objects ({len(shapes[0] - shapes[1])} "
+                         f"only in A, {len(shapes[1] - shapes[0])} only in B): a paired comparison needs the same")
+    width = max(len(label) for label, _, _ in runs)
+    print(f"reports/{benchmark}, {args.split} objects ({len(shapes[0])}):")
+    for side, (label, per_view, histories) in zip("AB", runs):
+        empty = empty_view_table({(label, args.split): per_view}).iloc[0]
+        epochs = "/".join(dict.fromkeys(str(len(h)) for h in histories.values()))
+        seeds = f"seed{'s' if len(histories) > 1 else ''} {', '.join(map(str, histories))}"
+        print(f"  {side}  {label:<{width}}  {seeds}  {epochs} epochs  {empty['empty_views']} of {empty['views']} "
+              f"views without a grasp ({100 * empty['empty_rate']:.1f} %)")
+    metrics = [m for m in COMPARE_METRICS if m in (args.metric or COMPARE_METRICS)]
+    table = compare_runs(runs[0][1], runs[1][1], seed=0, metrics=metrics)
+    print(f"\n{'%':<24} {'A':>6} {'B':>6} {'A - B':>7}  {f'[{100 * LEVEL:.0f} % CI]':<16} A vs B")
+    for metric in metrics:
+        print(metric.replace("_", " "))
+        for r in table[table["metric"] == metric].itertuples():
+            interval = f"[{100 * r.low:+.1f}, {100 * r.high:+.1f}]"
+            print(f"  {'top ' + r.column[3:] + ' %':<22} {100 * r.a:6.1f} {100 * r.b:6.1f} {100 * r.difference:+7.1f}  "
+                  f"{interval:<16} {r.side}")
+    print("\n" + textwrap.fill(
+        f"Means: over a run's seeds of each seed's mean over the objects, as the claims take them (the report's "
+        f"tables pool the seeds' views per object instead, which differs where a seed leaves views without a "
+        f"grasp). Interval: {N_BOOT} resamples, fixed seed, of the objects (the same for A and B) and of each "
+        f"run's seeds apart, as the claims draw them; above / below: the whole interval on that side of 0.", 100))
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="l2g", description="Learning2Grasp reproduction tools.")
@@ -201,6 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     _add_simulate(sub)
     _add_gpnet_splits(sub)
+    _add_compare(sub)
     from l2g.inference import add_demo_parser, add_predict_parser
     add_predict_parser(sub)
     add_demo_parser(sub)

@@ -3,11 +3,13 @@ of them."""
 from __future__ import annotations
 
 import dataclasses
+import re
 from pathlib import Path
 
 import pandas as pd
 
 from l2g.config import run_name
+from l2g.study import run_key
 
 #: The thesis' two headline models (GPNet, L2G): Table 5.2, Table 5.3, the claims, Figure 5.1.
 HEADLINE = ("gpnet_pointnet2", "l2g_deco")
@@ -57,6 +59,28 @@ def read_seeds(study, run: str, seeds, split: str, kind: str | None = None) -> p
     """A run's evaluation CSV of every seed, one frame with a ``seed`` column."""
     return pd.concat([read_output(study.evaluation_csv(run, s, split, kind)).assign(seed=int(s)) for s in seeds],
                      ignore_index=True)
+
+
+def evaluated_runs(study, split: str = "test") -> dict[str, list[int]]:
+    """Every run with a per-view CSV of ``split`` in ``study.eval_dir`` (committed ones
+    included) and its seeds there, both sorted: ``{"l2g_deco": [0, 1, 2], ...}``."""
+    pattern = re.compile(rf"(.+)_seed(\d+)_{re.escape(split)}\.csv")
+    found: dict[str, list[int]] = {}
+    for path in sorted(study.eval_dir.glob(f"*_seed*_{split}.csv")):
+        match = pattern.fullmatch(path.name)
+        if match:
+            found.setdefault(match.group(1), []).append(int(match.group(2)))
+    return {run: sorted(seeds) for run, seeds in sorted(found.items())}
+
+
+def read_history(study, run: str, seed: int) -> pd.DataFrame:
+    """A run's training CSV of one seed (``train/<method>/<run>_seed<k>.csv``, whichever
+    method's folder holds it); a missing one is an error naming where it was looked for."""
+    found = sorted((study.reports / "train").glob(f"*/{run_key(run, seed)}.csv"))
+    if not found:
+        raise ValueError(f"{study.reports / 'train' / '<method>' / (run_key(run, seed) + '.csv')}: missing "
+                         "(the training CSV that the train stage writes beside the evaluation's)")
+    return pd.read_csv(found[0])
 
 
 def mean_precision(study, run: str, seeds) -> pd.DataFrame:

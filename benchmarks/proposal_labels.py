@@ -1,6 +1,6 @@
 """How many of GPNet's negative proposals a denser annotation calls positive.
 
-    python scripts/proposal_labels.py --data data/gpnet/benchmark --dense DENSE_DATA [--views 5]
+    python benchmarks/proposal_labels.py --data data/gpnet/benchmark --dense DENSE_DATA [--views 5]
 
 GPNet labels a proposal (a training contact, an anchor) positive when an annotated grasp on
 that contact has its centre within ``gpnet.positive_radius`` of the anchor, and every other
