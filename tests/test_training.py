@@ -265,6 +265,8 @@ def test_training_follows_the_cosine_schedule_step_by_step(tiny_data, tmp_path, 
     assert [temp for _, temp in seen] == pytest.approx([2e-2] * 12)
     assert history["lr"].tolist() == pytest.approx(expected[::3])
     assert expected[-1] == pytest.approx(1e-5)
+    _, extra = T.load_model(tmp_path / "c.pt")       # the history's rates are plain floats: it loads
+    assert [r["lr"] for r in extra["history"]] == pytest.approx(expected[::3])
 
 
 def test_gpnet_can_train_with_sgd_and_momentum_as_its_original(tiny_data, tmp_path, monkeypatch):

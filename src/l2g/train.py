@@ -160,7 +160,7 @@ def lr_factor(step: int, steps_per_epoch: int, epochs: int, schedule: str = "ste
     if step < ramp:
         return (step + 1) / ramp
     q = (step - ramp) / max(total - ramp - 1, 1)
-    return final_ratio + (1.0 - final_ratio) * 0.5 * (1.0 + np.cos(np.pi * min(q, 1.0)))
+    return float(final_ratio + (1.0 - final_ratio) * 0.5 * (1.0 + np.cos(np.pi * min(q, 1.0))))
 
 
 def _non_finite(epoch: int, out: dict):
