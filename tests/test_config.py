@@ -194,6 +194,8 @@ def test_a_stage_that_tracks_one_scales_overrides_of_a_group_tracks_every_scales
     ("train.lr_final", 0.01, "train.lr_final must lie in [0, train.lr = 0.001]; got 0.01"),
     ("gpnet.optimizer", "SGD", "gpnet.optimizer must be one of adam, sgd, got 'SGD'"),
     ("gpnet.momentum", 1.0, "gpnet.momentum must lie in [0, 1); got 1.0"),
+    ("train.processes", 3, "train.processes must be >= 1 and divide train.views_per_epoch (100); got 3"),
+    ("train.processes", 0, "train.processes must be >= 1 and divide train.views_per_epoch (100); got 0"),
 ])
 def test_a_bad_schedule_or_optimizer_fails_on_loading(key, value, message):
     with pytest.raises(ConfigError) as err:
