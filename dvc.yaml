@@ -168,6 +168,8 @@ stages:
     deps: &evaluate_deps
       - notebooks/05_evaluation.ipynb
       - src/l2g/evaluate.py
+      - src/l2g/digest.py       # the digest of the test grasps
+      - src/l2g/diagnostics.py  # its diagnostics
       - src/l2g/metrics.py
       - src/l2g/models          # predict, NMS, checkpoints
       - src/l2g/train.py        # load_model
@@ -184,8 +186,14 @@ stages:
       - evaluate.views
       - evaluate.n_points
       - evaluate.workers
+      - evaluate.figure_objects   # the objects whose grasps the digest keeps for Figure 5.1
       - scales.smoke.evaluate
       - scales.paper.evaluate
+    # Every predicted grasp goes to the .npz (DVC's cache only); git keeps the CSVs: per
+    # view (written last: the evaluation finished), precision-coverage, protocols, and the
+    # digest the report reads in place of the .npz (src/l2g/digest.py: outcomes by object,
+    # diagnostics, their error histograms, Figure 5.1's grasps), so that a clone finishes
+    # the report with no model and no .npz (docs/pipeline.md).
     outs: &evaluate_outs
       - data/${benchmark}/eval/${item.run}_seed${item.seed}_test.npz
       - reports/${benchmark}/eval/${item.run}_seed${item.seed}_test.csv:
@@ -193,6 +201,14 @@ stages:
       - reports/${benchmark}/eval/${item.run}_seed${item.seed}_test_precision.csv:
           cache: false
       - reports/${benchmark}/eval/${item.run}_seed${item.seed}_test_protocols.csv:
+          cache: false
+      - reports/${benchmark}/eval/${item.run}_seed${item.seed}_test_outcomes.csv:
+          cache: false
+      - reports/${benchmark}/eval/${item.run}_seed${item.seed}_test_diagnostics.csv:
+          cache: false
+      - reports/${benchmark}/eval/${item.run}_seed${item.seed}_test_errors.csv:
+          cache: false
+      - reports/${benchmark}/eval/${item.run}_seed${item.seed}_test_figure.csv:
           cache: false
       - reports/${benchmark}/notebooks/05_evaluation_${item.run}_seed${item.seed}.html:
           cache: false
@@ -209,46 +225,50 @@ stages:
     outs: *evaluate_outs
 
   domain_shift:
-    # Table 5.2 compares the thesis' two headline models: GPNet (PointNet++) and L2G (DeCo), per seed.
-    foreach: ${seeds}
-    do:
-      cmd: >-
-        python -m l2g.pipeline notebooks/06_domain_shift.ipynb 06_domain_shift_seed${item}
-        --out reports/${benchmark}/notebooks -p seed ${item}
-      deps:
-        - notebooks/06_domain_shift.ipynb
-        - src/l2g/evaluate.py
-        - src/l2g/metrics.py
-        - src/l2g/models
-        - src/l2g/train.py
-        - src/l2g/objects
-        - src/l2g/data/views.py
-        - src/l2g/sim
-        - data/${benchmark}/benchmark
-        - models/${benchmark}/gpnet_pointnet2_seed${item}.pt
-        - models/${benchmark}/l2g_deco_seed${item}.pt
-      params:
-        - scale
-        - benchmark
-        - train.configurations
-        - train.threads
-        - evaluate.views
-        - evaluate.n_points
-        - evaluate.workers
-        - scales.smoke.evaluate
-        - scales.paper.evaluate
-      outs:
-        - data/${benchmark}/eval/gpnet_pointnet2_seed${item}_shift.npz
-        - data/${benchmark}/eval/l2g_deco_seed${item}_shift.npz
-        - reports/${benchmark}/eval/gpnet_pointnet2_seed${item}_shift.csv:
-            cache: false
-        - reports/${benchmark}/eval/l2g_deco_seed${item}_shift.csv:
-            cache: false
-        - reports/${benchmark}/notebooks/06_domain_shift_seed${item}.html:
-            cache: false
+    # Table 5.2 compares the thesis' two headline models, GPNet (PointNet++) and L2G (DeCo)
+    # (l2g.report.HEADLINE), on the shift objects, per seed.  One stage per model, which
+    # needs that model alone: it runs in the session that trained it (its per-view CSV is
+    # committed; the report reads nothing else of it), never waiting for both models on
+    # one machine (docs/pipeline.md).
+    matrix:
+      run: [gpnet_pointnet2, l2g_deco]
+      seed: ${seeds}
+    cmd: >-
+      python -m l2g.pipeline notebooks/06_domain_shift.ipynb 06_domain_shift_${item.run}_seed${item.seed}
+      --out reports/${benchmark}/notebooks -p run ${item.run} -p seed ${item.seed}
+    deps:
+      - notebooks/06_domain_shift.ipynb
+      - src/l2g/evaluate.py
+      - src/l2g/metrics.py
+      - src/l2g/models
+      - src/l2g/train.py
+      - src/l2g/objects
+      - src/l2g/data/views.py
+      - src/l2g/sim
+      - data/${benchmark}/benchmark
+      - models/${benchmark}/${item.run}_seed${item.seed}.pt
+    params:
+      - scale
+      - benchmark
+      - train.configurations
+      - train.threads
+      - evaluate.views
+      - evaluate.n_points
+      - evaluate.workers
+      - scales.smoke.evaluate
+      - scales.paper.evaluate
+    outs:
+      - data/${benchmark}/eval/${item.run}_seed${item.seed}_shift.npz
+      - reports/${benchmark}/eval/${item.run}_seed${item.seed}_shift.csv:
+          cache: false
+      - reports/${benchmark}/notebooks/06_domain_shift_${item.run}_seed${item.seed}.html:
+          cache: false
 
   timing:
-    # inference time of the first seed's models (speed does not depend on the seed)
+    # Inference time of the first seed's models (speed does not depend on the seed), as
+    # released (the release@<run> stages below: git holds them), so that any clone times
+    # them on its own machine with no models/; GPNet-PointNet++'s release stores float16
+    # weights, cast back to float32 as it loads: the same network, the same work.
     cmd: >-
       python -m l2g.pipeline notebooks/07_timing.ipynb 07_timing --out reports/${benchmark}/notebooks
       -p seed ${seeds[0]}
@@ -260,8 +280,8 @@ stages:
       - src/l2g/train.py
       - src/l2g/data/views.py
       - data/${benchmark}/benchmark
-      - models/${benchmark}/gpnet_pointnet2_seed${seeds[0]}.pt
-      - models/${benchmark}/l2g_deco_seed${seeds[0]}.pt
+      - release/${benchmark}/gpnet_pointnet2.pt
+      - release/${benchmark}/l2g_deco.pt
     params:
       - scale
       - benchmark
@@ -304,6 +324,9 @@ stages:
             cache: false
 
   report:
+    # Reads committed files alone (and the benchmark, which `dvc repro prepare` rebuilds
+    # bit for bit): the evaluations' CSVs and digests, the training curves, the timing.  A
+    # clone with no models/ and no .npz finishes the study with it (docs/pipeline.md).
     cmd: python -m l2g.pipeline notebooks/08_report.ipynb 08_report --out reports/${benchmark}/notebooks
     deps:
       - notebooks/08_report.ipynb
@@ -311,7 +334,8 @@ stages:
       - src/l2g/machine.py      # the CPU named beside Table 5.3
       - src/l2g/claims.py
       - src/l2g/metrics.py
-      - src/l2g/diagnostics.py
+      - src/l2g/diagnostics.py  # the diagnostics' figure
+      - src/l2g/digest.py       # reads the evaluations' digests
       - docs/thesis_tables.csv
       - src/l2g/viz.py
       - src/l2g/config.py       # the runs' display names
@@ -320,8 +344,7 @@ stages:
       - reports/${benchmark}/data  # the objects without a successful annotated grasp
       - reports/${benchmark}/eval
       - reports/${benchmark}/train
-      - data/${benchmark}/eval
-      - data/${benchmark}/benchmark
+      - data/${benchmark}/benchmark  # Figure 5.1's meshes and clouds
     params:
       - scale
       - seed            # the claims' bootstrap
@@ -432,6 +455,8 @@ stages:
     deps: &evaluate_curve_deps     # evaluate_l2g's, the point's model in place of the study's
       - notebooks/05_evaluation.ipynb
       - src/l2g/evaluate.py
+      - src/l2g/digest.py
+      - src/l2g/diagnostics.py
       - src/l2g/metrics.py
       - src/l2g/models
       - src/l2g/train.py
@@ -448,6 +473,14 @@ stages:
       - reports/${benchmark}/variants/x${item.budget}/eval/${item.run}_seed${item.seed}_test_precision.csv:
           cache: false
       - reports/${benchmark}/variants/x${item.budget}/eval/${item.run}_seed${item.seed}_test_protocols.csv:
+          cache: false
+      - reports/${benchmark}/variants/x${item.budget}/eval/${item.run}_seed${item.seed}_test_outcomes.csv:
+          cache: false
+      - reports/${benchmark}/variants/x${item.budget}/eval/${item.run}_seed${item.seed}_test_diagnostics.csv:
+          cache: false
+      - reports/${benchmark}/variants/x${item.budget}/eval/${item.run}_seed${item.seed}_test_errors.csv:
+          cache: false
+      - reports/${benchmark}/variants/x${item.budget}/eval/${item.run}_seed${item.seed}_test_figure.csv:
           cache: false
       - reports/${benchmark}/notebooks/05_evaluation_${item.run}_x${item.budget}_seed${item.seed}.html:
           cache: false

@@ -27,8 +27,8 @@ LAYERS = [
     ("models", ("l2g.models",)),
     ("scoring and drawing", ("l2g.metrics", "l2g.viz", "l2g.convergence")),
     ("training", ("l2g.train", "l2g.pretraining", "l2g.release")),
-    ("evaluation", ("l2g.evaluate", "l2g.inference")),
-    ("analysis", ("l2g.diagnostics", "l2g.curve", "l2g.learning_curve", "l2g.claims")),
+    ("evaluation", ("l2g.evaluate", "l2g.inference", "l2g.diagnostics", "l2g.digest")),
+    ("analysis", ("l2g.curve", "l2g.learning_curve", "l2g.claims")),
     ("report", ("l2g.report", "l2g.readme", "l2g.headline")),
     ("entry points", ("l2g.cli", "l2g.__main__", "l2g.pipeline")),
 ]

@@ -142,6 +142,30 @@ def test_summary_rows_shares_and_percentiles(bench):
     assert row.loc[("cone", "success"), "grasps"] == 0
 
 
+def test_error_histograms_count_each_error_per_status_in_tenths_of_a_millimetre(bench):
+    """The figure's errors, binned: every grasp counted once per column (the unmatched in
+    the empty bin), the matched values back to within 0.05 mm, each status apart."""
+    root, cyl = bench
+    e = D.grasp_errors(_cases(cyl), root)
+    e.loc[0, "width_error_mm"] = 1.26                # 1.3 after rounding
+    e.loc[1, "axis_offset_mm"] = -0.04               # a 0, never a -0 beside it
+    h = D.error_histograms(e)
+    columns = ["width_error_mm", "axis_offset_mm", "perp_offset_mm"]
+    assert list(h.columns) == ["status", "mm", *columns]
+    assert (h[columns].sum() == len(e)).all()
+    unmatched = h[h["mm"].isna()].set_index("status")   # grasps 8 (untouched), 9 (success), 10 (timeout)
+    assert unmatched[columns].to_dict("list") == {c: [1, 1, 1] for c in columns}
+    assert list(unmatched.index) == [0, 3, 6]
+    assert list(h["status"]) == sorted(h["status"]) and not np.signbit(h["mm"].dropna()[h["mm"].dropna() == 0]).any()
+    for col, _ in D.PANELS:
+        for status, rows in e[e["matched"]].groupby("status"):
+            np.testing.assert_allclose(D.matched_values(h, col, [status]), np.sort(rows[col].to_numpy()), atol=0.05)
+    assert D.matched_values(h, "width_error_mm", [0]).tolist() == [0.0, 0.0, 0.0, 1.3]   # grasps 0, 1, 2, 7
+    assert sorted(D.matched_values(h, "axis_offset_mm")) == [-3.0, -3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0]
+    with pytest.raises(ValueError, match="expected grasp_errors"):
+        D.error_histograms(pd.DataFrame({"status": [0]}))
+
+
 def test_bad_input_is_a_value_error(bench, tmp_path):
     root, cyl = bench
     pred = _cases(cyl)
@@ -177,12 +201,16 @@ def test_names_and_figure(bench):
     assert D.display_name("gpnet_deco_seed0_shift.npz", confs) == "gpnet_deco (seed 0, shift)"
     assert D.display_name("odd.npz") == "odd"
     e = D.grasp_errors(_cases(cyl), root)
-    fig = D.plot_diagnostics({"L2G-DeCo (seed 0, test)": e, "GPNet-PointNet++": e.iloc[:4]})
+    fig = D.plot_diagnostics({"L2G-DeCo (seed 0, test)": D.error_histograms(e),
+                              "GPNet-PointNet++": D.error_histograms(e.iloc[:4])})
     axes = fig.axes
     assert len(axes) == 2 * len(D.PANELS)
     assert all("(mm)" in ax.get_xlabel() for ax in axes)
-    assert axes[0].get_title().startswith("L2G-DeCo (seed 0, test)")
+    assert axes[0].get_title() == "L2G-DeCo (seed 0, test): median +0.0 mm"
+    assert axes[1].get_title() == "L2G-DeCo (seed 0, test): median +0.0 mm"   # offsets 0 0 0 0 3 -3 0 -3
     assert axes[3].get_title().startswith("GPNet-PointNet++")
+    assert axes[0].get_legend().get_title().get_text() == "8 of 11 matched"
+    assert axes[3].get_legend().get_title().get_text() == "4 of 4 matched"
     with pytest.raises(ValueError, match="no run"):
         D.plot_diagnostics({})
 

@@ -129,11 +129,14 @@ def test_timing_interleaves_the_runs_and_averages_the_rounds(monkeypatch):
 
     n_views = 2 * min(params.evaluate.views, 2)
     models = {"gpnet_pointnet2": Model("gpnet_pointnet2", 2), "l2g_deco": Model("l2g_deco", 3)}
-    monkeypatch.setattr(l2g.train, "load_model", lambda path: (models[Path(path).stem.rsplit("_seed", 1)[0]], {}))
+    loaded = []
+    monkeypatch.setattr(l2g.train, "load_model",
+                        lambda path: (loaded.append(Path(path)) or models[Path(path).stem], {}))
     monkeypatch.setattr(E, "GPNetData", lambda root: Data())
     monkeypatch.setattr(E.time, "perf_counter", lambda: clock[0])
     timing, per_object = E.time_runs(params, ["gpnet_pointnet2", "l2g_deco"], Study("unused"), progress=False)
     a, b = "gpnet_pointnet2", "l2g_deco"
+    assert loaded == [Path("release/unused/gpnet_pointnet2.pt"), Path("release/unused/l2g_deco.pt")]  # git's copies
     assert calls == [a, b] + [a, b] * n_views + [b, a] * n_views       # warm-ups, round 1, round 2
     t = timing.set_index("run")
     assert t.loc[a, "mean_s"] == pytest.approx(2.0) and t.loc[b, "mean_s"] == pytest.approx(0.1)
@@ -149,8 +152,8 @@ def test_timing_interleaves_the_runs_and_averages_the_rounds(monkeypatch):
 
 def test_an_evaluation_writes_its_per_view_csv_last(tmp_path, monkeypatch):
     """The per-view CSV (committed; the learning curve and the report read it) is written
-    after every other output, so an evaluation interrupted before its end leaves none, and
-    nothing downstream reads it as finished."""
+    after every other output, the digest of its grasps included, so an evaluation
+    interrupted before its end leaves none, and nothing downstream reads it as finished."""
     import l2g.train
     from l2g.config import load_params
     from l2g.study import Study
@@ -164,18 +167,28 @@ def test_an_evaluation_writes_its_per_view_csv_last(tmp_path, monkeypatch):
     per_view = pd.DataFrame({"shape": ["a"], "view": [0], "metric": ["simulation_success"], "top10": [1.0]})
     monkeypatch.setattr(E, "GPNetData", lambda root: Data())
     monkeypatch.setattr(l2g.train, "load_model", lambda path: (None, {}))
-    monkeypatch.setattr(E, "simulated_predictions", lambda *a, **k: ([], []))
+    record = {**_record("a", 0, [[0, 0, 0.05]], [IDENTITY], [0]), "contacts": np.zeros((1, 2, 3))}
+    monkeypatch.setattr(E, "simulated_predictions", lambda *a, **k: ([record], []))
     monkeypatch.setattr(E, "score_records", lambda records, data: (per_view, pd.DataFrame({"threshold": [0.5]})))
     monkeypatch.setattr(E, "protocol_rows", lambda *a, **k: [])
     monkeypatch.setattr(E, "with_nms", lambda records: records)
     monkeypatch.setattr(E.metrics, "summarize", lambda frame: frame)
+    digests = []
+
+    def write_digest(pred, data, figure_objects, study, run, seed):
+        digests.append((run, seed, figure_objects))
+        for kind in E.digest.KINDS:
+            study.evaluation_csv(run, seed, "test", kind).write_text("written\n")
+    monkeypatch.setattr(E.digest, "write_digest", write_digest)
 
     def interrupted(records, path):
         raise KeyboardInterrupt
     monkeypatch.setattr(E, "save_records", interrupted)
     with pytest.raises(KeyboardInterrupt):
         E.evaluate_run(params, "l2g_deco", "test", study, progress=False)
-    assert study.evaluation_csv("l2g_deco", params.seed, "test", "precision").is_file()   # written before it
+    for kind in ("precision", "protocols", *E.digest.KINDS):           # written before it
+        assert study.evaluation_csv("l2g_deco", params.seed, "test", kind).is_file(), kind
+    assert digests == [("l2g_deco", params.seed, params.evaluate.figure_objects)]
     assert not study.evaluation_csv("l2g_deco", params.seed, "test").exists()
 
     def saved(records, path):

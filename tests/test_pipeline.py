@@ -398,3 +398,31 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path, smoke_p
         (repo / package / "__pycache__" / "stray.cpython-311.pyc").write_bytes(b"\x00")
     r = subprocess.run([*dvc, "repro"], cwd=repo, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "Running stage" not in r.stdout
+
+    check_report_from_committed_files(repo, study, dvc, env)
+
+
+def _report_files(reports: Path) -> dict[str, bytes]:
+    """The report's files: its tables, claims and metrics (the folder's own files), its
+    figures and plots, but Figure 5.1's screenshots (a browser's pixels)."""
+    paths = [*reports.glob("*.*"), *(reports / "figures").iterdir(), *(reports / "plots").iterdir()]
+    return {str(p.relative_to(reports)): p.read_bytes() for p in sorted(paths)
+            if p.is_file() and not (p.name.startswith("figure_5_1_") and p.suffix == ".png")}
+
+
+def check_report_from_committed_files(repo: Path, study: Study, dvc: list[str], env: dict) -> None:
+    """A later session on a fresh machine holds git's files alone: no models/, no
+    predictions' .npz, no DVC cache (the benchmark, which `dvc repro prepare` rebuilds bit
+    for bit, stays).  The report stage runs there and gives the same report, byte for byte."""
+    before = _report_files(study.reports)
+    assert {"table_5_1.csv", "claims.csv", "metrics.json", "diagnostics.csv", "outcomes_by_object.csv",
+            "figures/diagnostics.png", "figures/figure_5_1_l2g_deco.html"} <= set(before)
+    for path in (repo / "models", study.data_dir / "eval", repo / ".dvc" / "cache"):
+        shutil.rmtree(path)
+    r = subprocess.run([*dvc, "repro", "-s", "-f", "report"], cwd=repo, env=env, capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "stage 08_report: done in" in r.stdout + r.stderr
+    after = _report_files(study.reports)
+    assert sorted(after) == sorted(before)
+    assert [name for name in before if after[name] != before[name]] == []

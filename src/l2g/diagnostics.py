@@ -29,6 +29,9 @@ one finger towards the object.
 :func:`summarize_errors` gives the tidy table: one row per (object, group) and per
 ("all", group), ``group`` one of :data:`GROUPS` (all grasps, each simulator outcome,
 collisions together).  ``docs/diagnostics.md`` explains every column.
+:func:`error_histograms` counts the errors the figure draws in 0.1 mm bins, per simulator
+status: each test evaluation writes both tables (:mod:`l2g.digest`), which the report
+reads where a clone has no predictions' .npz.
 
 Command line::
 
@@ -329,6 +332,38 @@ def eval_labels(eval_paths: list[Path], configurations: dict | None = None) -> l
     return labels
 
 
+# --------------------------------------------------------------------------- histograms
+HISTOGRAM_DECIMALS = 1      # the histograms' bins: values rounded to 0.1 mm
+
+
+def error_histograms(errors: pd.DataFrame) -> pd.DataFrame:
+    """The errors :func:`plot_diagnostics` draws (:data:`PANELS`' columns of
+    :func:`grasp_errors` rows), counted per simulator status and value rounded to 0.1 mm:
+    columns ``status``, ``mm`` (the bin's value; empty for the grasps without a nearest
+    positive; -0 is 0) and one count per column, sorted by status, then ``mm`` (empty last).  A
+    matched grasp has every error, so within a status each column counts the same grasps;
+    every column's counts sum to the grasps of ``errors``."""
+    columns = [col for col, _ in PANELS]
+    missing = {"status", *columns} - set(errors.columns)
+    if missing:
+        raise ValueError(f"errors lack columns {sorted(missing)} (expected grasp_errors() rows)")
+    status = errors["status"].to_numpy().astype(np.int64)
+    counts = [pd.DataFrame({"status": status, "mm": np.round(errors[col].to_numpy(float), HISTOGRAM_DECIMALS) + 0.0})
+              .groupby(["status", "mm"], dropna=False).size().rename(col) for col in columns]
+    table = pd.concat(counts, axis=1).fillna(0).astype(np.int64).reset_index()
+    table = table.sort_values(["status", "mm"], na_position="last", kind="stable").reset_index(drop=True)
+    return table[["status", "mm", *columns]]
+
+
+def matched_values(histograms: pd.DataFrame, column: str, codes=None) -> np.ndarray:
+    """The matched grasps' values of ``column`` in :func:`error_histograms` rows (each
+    bin's value repeated by its count, in bin order), of the statuses ``codes`` (None: all)."""
+    rows = histograms[histograms["mm"].notna()]
+    if codes is not None:
+        rows = rows[rows["status"].isin(codes)]
+    return np.repeat(rows["mm"].to_numpy(float), rows[column].to_numpy(np.int64))
+
+
 #: Outcome colours of the figure (success green, collisions red / orange, the rest grey).
 COLORS = {"success": "tab:green", "collide_object": "tab:red", "collide_ground": "tab:orange",
           "other_failure": "0.6"}
@@ -337,23 +372,23 @@ PANELS = (("width_error_mm", "predicted width - nearest positive's width (mm)"),
           ("perp_offset_mm", "centre offset perpendicular to the closing axis (mm)"))
 
 
-def plot_diagnostics(errors_by_run: dict, path=None, bins: int = 40):
-    """Histograms of each run's matched grasps (one row per run, ``errors_by_run``: display
-    name -> :func:`grasp_errors` rows): width error, closing-axis offset and perpendicular
-    offset, stacked by simulator outcome.  Each column shares its range (1st-99th
-    percentile of all runs' values; values outside are counted in the edge bins).
-    Returns the figure; saved to ``path`` when given."""
+def plot_diagnostics(histograms_by_run: dict, path=None, bins: int = 40):
+    """Histograms of each run's matched grasps (one row per run, ``histograms_by_run``:
+    display name -> :func:`error_histograms` rows): width error, closing-axis offset and
+    perpendicular offset, stacked by simulator outcome.  Each column shares its range
+    (1st-99th percentile of all runs' values; values outside are counted in the edge
+    bins).  The values are the histograms' (0.1 mm bins), so a figure drawn from the
+    digest a clone keeps is the figure drawn from the predictions.  Returns the figure;
+    saved to ``path`` when given."""
     import matplotlib.pyplot as plt
 
-    if not errors_by_run:
+    if not histograms_by_run:
         raise ValueError("no run to plot")
-    fig, axes = plt.subplots(len(errors_by_run), len(PANELS), figsize=(4.2 * len(PANELS), 2.9 * len(errors_by_run)),
-                             squeeze=False)
-    pooled = {col: np.concatenate([e.loc[e["matched"], col].to_numpy(float) for e in errors_by_run.values()])
-              for col, _ in PANELS}
-    for r, (name, e) in enumerate(errors_by_run.items()):
-        m = e[e["matched"]]
-        groups = {g: m[m["status"].isin(GROUPS[g] if g in GROUPS else ())] for g in COLORS}
+    fig, axes = plt.subplots(len(histograms_by_run), len(PANELS),
+                             figsize=(4.2 * len(PANELS), 2.9 * len(histograms_by_run)), squeeze=False)
+    pooled = {col: np.concatenate([matched_values(h, col) for h in histograms_by_run.values()]) for col, _ in PANELS}
+    for r, (name, h) in enumerate(histograms_by_run.items()):
+        grasps, matched = int(h[PANELS[0][0]].sum()), len(matched_values(h, PANELS[0][0]))
         for c, (col, label) in enumerate(PANELS):
             ax = axes[r, c]
             values = pooled[col]
@@ -363,15 +398,16 @@ def plot_diagnostics(errors_by_run: dict, path=None, bins: int = 40):
             else:
                 lo, hi = 0.0, max(hi, 1.0)
             edges = np.linspace(lo, hi, bins + 1)
-            data = [np.clip(g[col].to_numpy(float), lo, hi) for g in groups.values()]
+            data = [np.clip(matched_values(h, col, GROUPS[g]), lo, hi) for g in COLORS]
             ax.hist(data, bins=edges, stacked=True, color=list(COLORS.values()),
-                    label=[f"{g.replace('_', ' ')} ({len(d)})" for g, d in zip(groups, data)])
-            if len(m):
-                ax.axvline(float(np.median(m[col])), color="k", linewidth=0.8, linestyle="--")
+                    label=[f"{g.replace('_', ' ')} ({len(d)})" for g, d in zip(COLORS, data)])
+            mine = matched_values(h, col)
+            if len(mine):
+                ax.axvline(float(np.median(mine)), color="k", linewidth=0.8, linestyle="--")
             ax.set_xlabel(label, fontsize=8)
             ax.set_ylabel("matched grasps")
-            ax.set_title(f"{name}: median {np.median(m[col]) if len(m) else np.nan:+.1f} mm", fontsize=8)
-        axes[r, 0].legend(fontsize=6, title=f"{len(m)} of {len(e)} matched", title_fontsize=6)
+            ax.set_title(f"{name}: median {np.median(mine) if len(mine) else np.nan:+.1f} mm", fontsize=8)
+        axes[r, 0].legend(fontsize=6, title=f"{matched} of {grasps} matched", title_fontsize=6)
     fig.suptitle("Predicted grasps against the nearest good annotated grasp (dashed: median)", fontsize=10)
     fig.tight_layout()
     if path is not None:
@@ -421,18 +457,18 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError(f"missing evaluation file: {p}")
         data = _data(args.data)
         configurations = _configurations(args.params)
-        errors_by_run = {}
+        histograms_by_run = {}
         args.out.mkdir(parents=True, exist_ok=True)
         for path, (name, stem) in zip(args.evals, eval_labels(args.evals, configurations)):
             errors = grasp_errors(load_predictions(path), data, progress=not args.no_progress, desc=name)
             summary = summarize_errors(errors, name)
             csv = args.out / f"{stem}.csv"
             atomic.write_csv(summary, csv, float_format="%.5g")
-            errors_by_run[name] = errors
+            histograms_by_run[name] = error_histograms(errors)
             print(f"{summary_line(name, summary)} -> {csv}")
         png = args.out / "diagnostics.png"
         import matplotlib.pyplot as plt
-        plt.close(plot_diagnostics(errors_by_run, png))
+        plt.close(plot_diagnostics(histograms_by_run, png))
         print(f"figure: {png}")
     except (ValueError, OSError) as exc:
         print("error: " + " ".join(str(exc).split()), file=sys.stderr)

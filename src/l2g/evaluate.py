@@ -35,7 +35,7 @@ import pandas as pd
 import torch
 from tqdm.auto import tqdm
 
-from l2g import atomic, metrics
+from l2g import atomic, digest, metrics
 from l2g.data.layout import GPNetData
 from l2g.data.views import sample_points
 
@@ -213,8 +213,9 @@ def per_object_timing(records: list[dict]) -> dict:
             "mean_s": float(per_object.mean())}
 
 
-def save_records(records: list[dict], path: str | Path) -> None:
-    """All predictions of an evaluation in one .npz (concatenated, with shape/view columns)."""
+def records_arrays(records: list[dict]) -> dict:
+    """An evaluation's records as one set of arrays (concatenated, with shape / view
+    columns; ``seconds`` per record): what its .npz holds and its digest is made of."""
     keys = ["centers", "quaternions", "widths", "contacts", "scores", "status"]
     counts = [len(r["centers"]) for r in records]
     out = {k: np.concatenate([np.asarray(r[k]).reshape((n,) + np.shape(r[k])[1:]) for r, n in zip(records, counts)])
@@ -222,6 +223,12 @@ def save_records(records: list[dict], path: str | Path) -> None:
     out["shapes"] = np.concatenate([[r["shape"]] * n for r, n in zip(records, counts)]).astype(str)
     out["views"] = np.concatenate([[r["view"]] * n for r, n in zip(records, counts)]).astype(np.int32)
     out["seconds"] = np.array([r["seconds"] for r in records])
+    return out
+
+
+def save_records(records: list[dict], path: str | Path) -> None:
+    """All predictions of an evaluation in one .npz (:func:`records_arrays`)."""
+    out = records_arrays(records)
     with atomic.atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, **out)
 
@@ -244,10 +251,11 @@ def simulated_predictions(model, gpnet: bool, data: GPNetData, shapes: list[str]
 def evaluate_run(params, run: str, split: str, study, progress: bool = True):
     """Evaluate one trained configuration, its model of seed ``params.seed``, on a split
     ("test" or "shift") of the benchmark ``study`` (:class:`l2g.study.Study`); writes the
-    precision and protocol CSVs (test split), the predictions' .npz and, last, the per-view
-    CSV (``study.evaluation_csv``, ``study.predictions``): a committed file that says the
-    evaluation finished, where the .npz stays in DVC's cache.  Returns (summary, per-view rows,
-    precision-coverage)."""
+    precision and protocol CSVs and the digest of its grasps (test split, :mod:`l2g.digest`:
+    what the report reads where a clone has no .npz), the predictions' .npz and, last, the
+    per-view CSV (``study.evaluation_csv``, ``study.predictions``): a committed file that says
+    the evaluation finished, where the .npz stays in DVC's cache.  Returns (summary, per-view
+    rows, precision-coverage)."""
     from l2g.train import load_model
 
     torch.set_num_threads(params.train.threads)
@@ -275,6 +283,7 @@ def evaluate_run(params, run: str, split: str, study, progress: bool = True):
             rows += protocol_rows(with_nms(records), data, "with_gpnet_nms")
             rows += protocol_rows(records, data, "midpoint_vs_pose", pred_offset=0.0)
         atomic.write_csv(pd.DataFrame(rows), csv("protocols"), float_format="%.5g")
+        digest.write_digest(records_arrays(records), data, e.figure_objects, study, run, params.seed)
     save_records(records, study.predictions(run, params.seed, split))
     atomic.write_csv(per_view, csv(), float_format="%.5g")     # last: where the per-view CSV is, the evaluation finished
     return metrics.summarize(per_view), per_view, precision
@@ -302,8 +311,10 @@ def timing_line(timing: pd.DataFrame) -> str:
 
 def time_runs(params, runs: list[str], study, progress: bool = True, rounds: int = 2
               ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Table 5.3 (ours): per-object inference time of each run (its model of seed
-    ``params.seed`` in the benchmark ``study``), same process, same machine.
+    """Table 5.3 (ours): per-object inference time of each run, same process, same
+    machine: its release in the benchmark ``study`` (``release/<benchmark>/<run>.pt``, its
+    first seed's model, git-tracked: a clone times it with no ``models/``), on the test
+    views drawn with ``params.seed``.
 
     The test views are timed interleaved: on each view every run predicts in turn, in the
     reverse order on alternate rounds (A B, then B A), so that a change in the shared
@@ -325,7 +336,7 @@ def time_runs(params, runs: list[str], study, progress: bool = True, rounds: int
     if not inputs:
         raise ValueError(f"no test view to time under {data_root} ({len(data.test_shapes)} test "
                          "objects, none with a view): run the prepare stage first")
-    models = {run: load_model(study.model(run, params.seed))[0].eval() for run in runs}
+    models = {run: load_model(study.release(run))[0].eval() for run in runs}
     seconds = {run: np.zeros(len(inputs)) for run in runs}
     counts = {run: [] for run in runs}
     with torch.no_grad():

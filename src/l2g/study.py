@@ -9,6 +9,7 @@ its files under its own name, so several live side by side and are committed tog
     data/<benchmark>/eval/<key>_<split>.npz      every predicted grasp and its verdict
     models/<benchmark>/deco_pretrained.pt
     models/<benchmark>/<key>.pt
+    release/<benchmark>/<run>.pt           the shipped copy of a run's first-seed model (git)
     reports/<benchmark>/                   tables.md, the tables' CSVs, metrics.json, figures/,
                                            plots/, notebooks/, data/, eval/, train/<method>/
 
@@ -77,6 +78,11 @@ class Study:
     def model(self, run: str, seed: int) -> Path:
         return self.models / f"{run_key(run, seed)}.pt"
 
+    def release(self, run: str) -> Path:
+        """The git-tracked copy of a run's first-seed model (dvc.yaml's ``release@<run>``,
+        :mod:`l2g.release`): what a clone without ``models/`` still holds."""
+        return self.root / "release" / self.benchmark / f"{run}.pt"
+
     # ------------------------------------------------------------------ reports
     @property
     def reports(self) -> Path:
@@ -106,7 +112,8 @@ class Study:
         return self.reports / "train" / method / f"{run_key(run, seed)}.csv"
 
     def evaluation_csv(self, run: str, seed: int, split: str, kind: str | None = None) -> Path:
-        """Per view (``kind`` None), or ``precision`` / ``protocols`` (test split)."""
+        """Per view (``kind`` None), or, of the test split, ``precision`` / ``protocols`` and
+        the digest of its grasps (:data:`l2g.digest.KINDS`)."""
         return self.eval_dir / f"{run_key(run, seed)}_{split}{'_' + kind if kind else ''}.csv"
 
     @property

@@ -27,6 +27,11 @@ each object's mean over its views of every seed, and the claims' intervals resam
 seeds and objects (:mod:`l2g.claims`).  Figure 5.1, the outcomes by object and Table
 5.3 use the first seed's models.
 
+Committed files alone: the evaluations' CSVs, the digests of their grasps
+(:mod:`l2g.digest`), the training curves and the timing, and the benchmark for Figure
+5.1's meshes and clouds; never a model or the predictions' .npz (DVC's cache), so a clone
+on a fresh machine finishes the report (docs/pipeline.md).
+
 The package: :func:`build_report` (here) assembles the report from ``runs`` (which runs,
 their evaluation outputs), ``thesis`` (the published numbers), ``tables`` (the tables as
 DataFrames), ``verdicts`` (the claims and how they read), ``markdown`` (the tables in

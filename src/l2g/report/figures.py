@@ -165,20 +165,28 @@ def plot_training_curves(params, runs: Runs, study, out_dir: str | Path) -> dict
 # --------------------------------------------------------------------------- Figure 5.1
 def figure_5_1(params, study, runs=HEADLINE, out_dir: str | Path | None = None):
     """Figure 5.1 per method (its first seed's model): test objects (view 0), their clouds
-    and grasps coloured by the simulator's verdict; a self-contained meshcat page and a PNG
-    preview (its Chromium screenshot, see :func:`l2g.viz.write_figure`) each, in ``out_dir``
-    (default: the benchmark's figures folder)."""
+    and grasps coloured by the simulator's verdict, the grasps from the run's digest
+    (:func:`l2g.digest.figure_grasps`: its best 100 of the view by score), the meshes and
+    clouds from the benchmark; a self-contained meshcat page and a PNG preview (its
+    Chromium screenshot, see :func:`l2g.viz.write_figure`) each, in ``out_dir`` (default:
+    the benchmark's figures folder)."""
     from l2g.data.layout import GPNetData
+    from l2g.digest import FIGURE_VIEW, figure_shapes, read_digest
     from l2g.viz import write_figure
 
     data = GPNetData(study.data_root)
     out_dir = Path(out_dir) if out_dir is not None else study.figures
     out_dir.mkdir(parents=True, exist_ok=True)
-    shapes = _figure_shapes(data.test_shapes, params.evaluate.figure_objects)
+    shapes = figure_shapes(data.test_shapes, params.evaluate.figure_objects)
     pngs = {}
     for run in runs:
-        pred = np.load(study.predictions(run, params.seeds[0], "test"))
-        items = [_figure_item(pred, shape, data, study.data_root) for shape in shapes]
+        rows = read_digest(study, run, params.seeds[0], "figure")
+        kept = set(rows["shape"])
+        if not kept <= set(shapes):
+            raise ValueError(f"{study.evaluation_csv(run, params.seeds[0], 'test', 'figure')}: holds objects "
+                             f"Figure 5.1 does not draw ({sorted(kept - set(shapes))[0]}): evaluated with another "
+                             "evaluate.figure_objects; rerun its evaluation")
+        items = [_figure_item(rows, shape, data, study.data_root, FIGURE_VIEW) for shape in shapes]
         pngs[run] = out_dir / f"figure_5_1_{run}.png"
         name = run_name(params.train.configurations[run])
         write_figure(items, out_dir / f"figure_5_1_{run}.html", pngs[run],
@@ -186,22 +194,14 @@ def figure_5_1(params, study, runs=HEADLINE, out_dir: str | Path | None = None):
     return pngs
 
 
-def _figure_shapes(test_shapes: list[str], n: int) -> list[str]:
-    """The first ``n`` test objects, one per category first, so the figure shows the variety of the set."""
-    from l2g.objects.catalog import category_from_name
-    by_category = {}
-    for shape in test_shapes:
-        by_category.setdefault(category_from_name(shape), shape)
-    return list(dict.fromkeys([*by_category.values(), *test_shapes]))[:n]
-
-
-def _figure_item(pred, shape: str, data, data_root) -> dict:
-    """One object of Figure 5.1: its mesh, view 0's cloud and its grasps, green where they succeed."""
+def _figure_item(rows: pd.DataFrame, shape: str, data, data_root, view: int) -> dict:
+    """One object of Figure 5.1: its mesh, the view's cloud and its grasps, green where they succeed."""
+    from l2g.digest import figure_items
     from l2g.objects.loader import load_object
     from l2g.viz import GREEN, RED
-    sel = (pred["shapes"] == shape) & (pred["views"] == 0)
-    colors = [GREEN if s == 0 else RED for s in pred["status"][sel]]
+    grasps = figure_items(rows, shape)
+    colors = [GREEN if s == 0 else RED for s in grasps["status"]]
     return {"name": shape, "mesh": load_object(Path(data_root) / "objects" / f"{shape}.urdf"),
-            "cloud": data.cloud(shape, 0), "centers": pred["centers"][sel], "quats": pred["quaternions"][sel],
-            "widths": pred["widths"][sel], "colors": colors,
+            "cloud": data.cloud(shape, view), "centers": grasps["centers"], "quats": grasps["quats"],
+            "widths": grasps["widths"], "colors": colors,
             "label": f"{shape}: {sum(c == GREEN for c in colors)}/{len(colors)} succeed"}

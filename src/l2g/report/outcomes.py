@@ -1,5 +1,6 @@
 """Where success is lost: per object, how the predicted grasps end in simulation, and how
-far they sit from good annotated grasps (:mod:`l2g.diagnostics`)."""
+far they sit from good annotated grasps (:mod:`l2g.diagnostics`), from the digest each test
+evaluation commits (:mod:`l2g.digest`), never from the predictions' .npz a clone lacks."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,83 +9,21 @@ import numpy as np
 import pandas as pd
 
 from l2g.config import run_name
+from l2g.diagnostics import OUTCOMES  # noqa: F401 - simulator status codes -> outcome columns
+from l2g.digest import object_outcomes, read_digest  # noqa: F401 - object_outcomes: the rows, computed there
 from l2g.report.files import save_figure, write_csv
 from l2g.report.markdown import markdown_table, pct
 from l2g.report.runs import study_runs
-from l2g.sim.protocol import Status
-
-#: Simulator status codes -> outcome columns of :func:`object_outcomes` (success, collide_ground, ...).
-OUTCOMES = {int(s): s.name.lower() for s in Status}
-
-
-def object_outcomes(pred, grasps_of) -> pd.DataFrame:
-    """Per object, pooled over its views' kept grasps: how the predictions end in simulation.
-
-    ``pred``: the arrays of a ``data/<benchmark>/eval/<run>_seed<k>_<split>.npz`` (``shapes``, ``centers``,
-    ``quaternions``, ``widths``, ``status``); ``grasps_of(shape)``: the object's annotated
-    grasps (``GPNetData.grasps``).  Columns: shape, grasps, annotated_success (the share of
-    the object's annotated grasps that succeed: how forgiving it is), rule_based_success
-    (headline rule), one share per simulator outcome (:data:`OUTCOMES`), axis_offset_mm
-    (median distance, along each grasp's closing axis, from its centre to the nearest
-    positive annotated grasp within the rule's thresholds, :func:`l2g.diagnostics.object_errors`;
-    NaN when none is), width_gap_mm (median |width - that positive's width|, the same
-    grasps), and failure_share (the object's share of the run's failed grasps).
-    """
-    status = np.asarray(pred["status"])
-    unknown = sorted(set(np.unique(status).tolist()) - set(OUTCOMES))
-    if unknown:
-        raise ValueError(f"unknown simulator status codes {unknown} (known: {sorted(OUTCOMES)})")
-    shapes = np.asarray(pred["shapes"])
-    rows = [_object_outcome(pred, shapes == shape, shape, grasps_of(shape))
-            for shape in sorted(set(shapes.tolist()))]
-    columns = ["shape", "grasps", "annotated_success", "rule_based_success", *OUTCOMES.values(),
-               "axis_offset_mm", "width_gap_mm", "failed"]
-    df = pd.DataFrame(rows, columns=columns)
-    total = df["failed"].sum()
-    df["failure_share"] = df["failed"] / total if total else 0.0
-    return df.drop(columns="failed").sort_values(["success", "shape"], kind="stable").reset_index(drop=True)
-
-
-def _object_outcome(pred, sel: np.ndarray, shape: str, grasps: dict) -> dict:
-    """One object's row of :func:`object_outcomes`: its predicted grasps ``pred[sel]``
-    against its annotated ``grasps``."""
-    from l2g.diagnostics import object_errors
-    from l2g.evaluate import HEADLINE_SYMMETRIC   # (l2g.evaluate imports torch)
-
-    centers, quats, widths, st = (np.asarray(pred[k])[sel] for k in ("centers", "quaternions", "widths", "status"))
-    pos = np.asarray(grasps["success"], bool)
-    err = object_errors(centers, quats, widths, grasps, symmetric=HEADLINE_SYMMETRIC)
-    matched = err["matched"]
-    offset = width_gap = np.nan
-    if matched.any():
-        offset = float(np.median(err["axis_offset_abs_mm"][matched]))
-        width_gap = float(np.median(np.abs(err["width_error_mm"][matched])))
-    return {"shape": shape, "grasps": int(sel.sum()), "annotated_success": float(pos.mean()) if len(pos) else np.nan,
-            "rule_based_success": float(matched.mean()),
-            **{name: float(np.mean(st == code)) for code, name in OUTCOMES.items()},
-            "axis_offset_mm": offset, "width_gap_mm": width_gap, "failed": int(np.sum(st != 0))}
-
-
-def _first_seed_predictions(params, study, run: str) -> Path:
-    path = study.predictions(run, params.seeds[0], "test")
-    if not path.is_file():
-        raise ValueError(f"{path}: missing; run the evaluation stages first (dvc repro)")
-    return path
 
 
 def outcomes_by_object(params, study, runs=None, out_dir: str | Path | None = None) -> pd.DataFrame:
-    """:func:`object_outcomes` of each run's test predictions (its first seed's), one CSV
-    (``outcomes_by_object.csv`` in ``out_dir``, default the benchmark's reports folder,
-    column ``run`` first); default runs: Table 5.1's."""
-    from l2g.data.layout import GPNetData
-
-    data = GPNetData(study.data_root)
+    """:func:`l2g.digest.object_outcomes` of each run's test predictions (its first seed's,
+    from its digest), one CSV (``outcomes_by_object.csv`` in ``out_dir``, default the
+    benchmark's reports folder, column ``run`` first); default runs: Table 5.1's."""
     out_dir = Path(out_dir) if out_dir is not None else study.reports
-    frames = []
-    for run in runs or study_runs(params).table_5_1:
-        path = _first_seed_predictions(params, study, run)
-        frames.append(object_outcomes(np.load(path), data.grasps).assign(
-            run=run_name(params.train.configurations[run])))
+    name = lambda run: run_name(params.train.configurations[run])  # noqa: E731
+    frames = [read_digest(study, run, params.seeds[0], "outcomes").assign(run=name(run))
+              for run in runs or study_runs(params).table_5_1]
     df = pd.concat(frames, ignore_index=True)
     df = df[["run", *[c for c in df.columns if c != "run"]]]
     write_csv(df, Path(out_dir) / "outcomes_by_object.csv", float_format="%.5g")
@@ -92,26 +31,24 @@ def outcomes_by_object(params, study, runs=None, out_dir: str | Path | None = No
 
 
 def precision_diagnostics(params, study, out_dir: str | Path | None = None) -> tuple[pd.DataFrame, dict]:
-    """:func:`l2g.diagnostics.diagnose` of the headline runs' test predictions (first seed):
-    writes ``diagnostics.csv`` (per object and pooled, by simulator outcome) to ``out_dir``
-    (default the benchmark's reports folder) and ``figures/diagnostics.png``; returns
-    (the summary, {display name: per-grasp errors})."""
-    from l2g.data.layout import GPNetData
-    from l2g.diagnostics import diagnose, plot_diagnostics
+    """The precision diagnostics (:mod:`l2g.diagnostics`) of the headline runs' test
+    predictions (first seed, from their digests): writes ``diagnostics.csv`` (per object and
+    pooled, by simulator outcome) to ``out_dir`` (default the benchmark's reports folder)
+    and ``figures/diagnostics.png``; returns (the summary, {display name: error histograms})."""
+    from l2g.diagnostics import plot_diagnostics
 
-    data = GPNetData(study.data_root)
     out_dir = Path(out_dir) if out_dir is not None else study.reports
-    summaries, errors = [], {}
+    summaries, histograms = [], {}
     for run in study_runs(params).headline:
-        path = _first_seed_predictions(params, study, run)
         name = run_name(params.train.configurations[run])
-        errors[name], summary = diagnose(data, path, run=name)
-        summaries.append(summary)
+        summary = read_digest(study, run, params.seeds[0], "diagnostics")
+        summaries.append(summary.assign(run=name)[["run", *summary.columns]])
+        histograms[name] = read_digest(study, run, params.seeds[0], "errors")
     summary = pd.concat(summaries, ignore_index=True)
     write_csv(summary, out_dir / "diagnostics.csv", float_format="%.5g")
     (out_dir / "figures").mkdir(exist_ok=True)
-    plot_diagnostics(errors, out_dir / "figures" / "diagnostics.png")
-    return summary, errors
+    plot_diagnostics(histograms, out_dir / "figures" / "diagnostics.png")
+    return summary, histograms
 
 
 # --------------------------------------------------------------------------- Markdown and figure
