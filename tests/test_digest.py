@@ -80,12 +80,14 @@ def _name(params, run):
     return run_name(params.train.configurations[run])
 
 
-def test_the_report_from_the_digest_is_the_report_from_the_npz(evaluated, tmp_path):
+@pytest.mark.parametrize("runs", ["every run keeps grasps", "GPNet-DeCo keeps none"])
+def test_the_report_from_the_digest_is_the_report_from_the_npz(evaluated, tmp_path, runs):
     """outcomes_by_object.csv and diagnostics.csv byte for byte, as the report made them
-    from the .npz before the digest; the diagnostics figure's histograms those of the
+    from the .npz before the digest (a run without grasps included: the table then joins
+    as objects, its floats unrounded); the diagnostics figure's histograms those of the
     .npz's errors."""
     params, study, records = evaluated
-    nonempty = {r: v for r, v in records.items() if r != "gpnet_deco"}
+    nonempty = {r: v for r, v in records.items() if r != "gpnet_deco" or runs == "GPNet-DeCo keeps none"}
     _write_digests(params, study, nonempty)
     data = L.GPNetData(study.data_root)
 
@@ -145,15 +147,15 @@ def test_figure_5_1_s_grasps_are_the_best_of_view_0_of_its_objects(evaluated):
     assert G.figure_items(empty, "bowl_000")["centers"].shape == (0, 3)
 
 
-def test_a_run_without_grasps_adds_no_rows_and_keeps_the_float_format(evaluated, tmp_path):
+def test_a_run_without_grasps_has_empty_tables_and_adds_no_rows(evaluated, tmp_path):
     params, study, records = evaluated
     _write_digests(params, study, records)
     df = R.outcomes_by_object(params, study, out_dir=tmp_path)
     assert "GPNet-DeCo" not in set(df["run"]) and len(df) == 2 * len(SHAPES)
-    text = (tmp_path / "outcomes_by_object.csv").read_text()
-    assert max(len(cell) for line in text.splitlines()[1:] for cell in line.split(",")[3:]) <= len("-1.2345e-05")
     outcomes = G.read_digest(study, "gpnet_deco", 0, "outcomes")
-    assert outcomes.empty and (outcomes.dtypes.drop("shape") == float).all()
+    pd.testing.assert_frame_equal(outcomes, G.object_outcomes(np.load(study.predictions("gpnet_deco", 0, "test")), None))
+    for kind in ("errors", "figure"):
+        assert G.read_digest(study, "gpnet_deco", 0, kind).empty, kind
 
 
 def test_the_digest_is_small_and_complete(evaluated):

@@ -20,11 +20,14 @@ beside its per-view CSV, ``reports/<benchmark>/eval/<key>_test_<kind>.csv``
   (:func:`figure_shapes`, ``evaluate.figure_objects`` of them), the best
   :data:`FIGURE_GRASPS` of each by score, with their verdicts (:func:`figure_grasps`).
 
-Each is a function of the predictions and the benchmark's annotations, written in the
-float format of the report file it feeds (``%.5g``, which a second ``%.5g`` leaves as it
-is), so the report's files from the digest are those from the .npz, byte for byte; the
-figure's grasps keep six significant digits (``%.6g``: 1 um, 1e-6 of a quaternion), which
-no drawing shows.  Their sizes: docs/pipeline.md.
+Each is a function of the predictions and the benchmark's annotations (:func:`digest`),
+written so that the report's files from it are those from the .npz, byte for byte
+(:data:`FLOAT_FORMATS`): the diagnostics and histograms in the report's own ``%.5g``
+(which a second ``%.5g`` leaves as it is); the outcomes at full precision, read back bit
+for bit, since the report's table shows them unrounded where a run kept no grasp (pandas
+then joins the runs' tables as objects, which its ``%.5g`` does not format); the figure's
+grasps to six significant digits (1 um, 1e-6 of a quaternion), which no drawing shows.
+Their sizes: docs/pipeline.md.
 """
 from __future__ import annotations
 
@@ -37,11 +40,14 @@ from l2g import atomic
 from l2g.diagnostics import OUTCOMES, error_histograms, grasp_errors, object_errors, summarize_errors
 
 KINDS = ("outcomes", "diagnostics", "errors", "figure")
+#: An evaluation that kept no grasp, as :func:`l2g.evaluate.records_arrays` gives it.
+NO_GRASPS = {"shapes": np.zeros(0, str), "views": np.zeros(0, np.int32), "centers": np.zeros((0, 3)),
+             "quaternions": np.zeros((0, 4)), "widths": np.zeros(0), "scores": np.zeros(0),
+             "status": np.zeros(0, np.int8)}
 FIGURE_VIEW = 0             # the view Figure 5.1 draws of each object
 FIGURE_GRASPS = 100         # the most grasps it draws of a view (its best by score): L2G keeps ~40-80
-FLOAT_FORMAT = "%.5g"       # outcomes_by_object.csv's and diagnostics.csv's
-FIGURE_FORMAT = "%.6g"      # a micrometre
-TEXT_COLUMNS = ("shape", "group")
+#: Each kind's float format (None: full precision, every bit).
+FLOAT_FORMATS = {"outcomes": None, "diagnostics": "%.5g", "errors": "%.5g", "figure": "%.6g"}
 FIGURE_COLUMNS = ["shape", "view", "score", "status", "center_x", "center_y", "center_z",
                   "quat_w", "quat_x", "quat_y", "quat_z", "width"]
 
@@ -151,22 +157,22 @@ def write_digest(pred, data, figure_objects: int, study, run: str, seed: int) ->
     paths = {}
     for kind, table in digest(pred, data, figure_objects).items():
         paths[kind] = atomic.write_csv(table, study.evaluation_csv(run, seed, "test", kind),
-                                       float_format=FIGURE_FORMAT if kind == "figure" else FLOAT_FORMAT)
+                                       float_format=FLOAT_FORMATS[kind])
     return paths
 
 
 def read_digest(study, run: str, seed: int, kind: str) -> pd.DataFrame:
     """One kind of a run's digest (:data:`KINDS`), as its writer gave it (object names as
-    text; a table without rows, a run that kept no grasp, has numeric columns, so that the
-    report's tables that join it keep their float format); a missing file is an error
-    naming the stage that writes it."""
+    text, floats bit for bit; the outcomes of a run that kept no grasp are the table
+    :func:`object_outcomes` gives for no grasp); a missing file is an error naming the stage
+    that writes it."""
     if kind not in KINDS:
         raise ValueError(f"unknown digest kind {kind!r} (known: {', '.join(KINDS)})")
     path = study.evaluation_csv(run, seed, "test", kind)
     if not path.is_file():
         raise ValueError(f"{path}: missing; the test evaluation of {run}, seed {seed} writes it "
                          "(dvc repro evaluate_<method>@<run>-<seed>)")
-    table = pd.read_csv(path, dtype={"shape": str})
-    if table.empty:
-        table = table.astype({c: float for c in table.columns if c not in TEXT_COLUMNS})
+    table = pd.read_csv(path, dtype={"shape": str})   # pandas 3 reads floats back bit for bit
+    if kind == "outcomes" and table.empty:
+        return object_outcomes(NO_GRASPS, None)
     return table
