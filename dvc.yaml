@@ -342,6 +342,7 @@ stages:
       - src/l2g/viz.py
       - src/l2g/config.py       # the runs' display names
       - src/l2g/train.py        # plot_history: the training curves
+      - src/l2g/convergence.py  # the training table's rule
       - src/l2g/objects         # Figure 5.1's meshes and categories
       - reports/${benchmark}/data  # the objects without a successful annotated grasp
       - reports/${benchmark}/eval
