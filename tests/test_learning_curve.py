@@ -112,7 +112,7 @@ def _fake_training(monkeypatch, calls: list):
 
     def history(params, method="l2g"):
         n = params.train.epochs * (params.l2g.epochs_factor if method == "l2g" else 1)
-        return pd.DataFrame({"epoch": range(1, n + 1), "lr": params.train.lr, "seconds": 6.0,
+        return pd.DataFrame({"epoch": range(1, n + 1), "lr": l2g.train.epoch_rates(params, method), "seconds": 6.0,
                              "train_total": 1.0})
 
     class Model:

@@ -62,7 +62,7 @@ def test_two_replicas_end_with_the_same_weights_and_the_same_seed_gives_the_same
     assert len(history) == 2 and (a / "m.pt").is_file() and not (a / "m.pt.resume").exists()
     again = run_replicated(2, 1, _train_replica, (bench, b, 4))
     assert all(torch.equal(lead[k], v) for k, v in torch.load(b / "rank0.pt").items())
-    cols = [c for c in history.columns if c != "seconds"]
+    cols = [c for c in history.columns if c not in ("seconds", "elapsed")]   # wall-clock differs
     assert history[cols].equals(again[cols])
     # the weights moved, and not as one process with the same views per epoch moves them
     _train_replica(bench, alone, 4)
