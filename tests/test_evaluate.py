@@ -184,3 +184,60 @@ def test_an_evaluation_writes_its_per_view_csv_last(tmp_path, monkeypatch):
     monkeypatch.setattr(E, "save_records", saved)
     E.evaluate_run(params, "l2g_deco", "test", study, progress=False)
     assert study.evaluation_csv("l2g_deco", params.seed, "test").is_file()
+
+
+def test_predict_summary_and_the_ranking_on_a_hand_built_case(load_script):
+    """Three objects: `a` (views 1-of-3 failing, then empty), `b` (one failure, one success),
+    `c` (no grasp on its one view).  The headline leaves empty views (and `c`) out; the
+    user's columns count them as failures; the best model is the best by the latter."""
+    empty = lambda shape, view: _record(shape, view, np.zeros((0, 3)), np.zeros((0, 4)), [])  # noqa: E731
+    records = [_record("a", 0, [[0, 0, 0], [0.3, 0, 0], [0.1, 0, 0]], [IDENTITY] * 3, [0, 2, 0]), empty("a", 1),
+               _record("b", 0, [[0.3, 0, 0]], [IDENTITY], [2]), _record("b", 1, [[0.3, 0, 0]], [IDENTITY], [0]),
+               empty("c", 0)]
+    records[2]["recentred"] = True
+    row = E.predict_summary(records, _Data())
+    assert row == pytest.approx({
+        "objects": 3, "views": 5, "grasps": 1.0, "empty_views": 0.4, "empty_objects": 1, "recentred": 1,
+        "sim10": (1 + 0.5) / 2, "sim100": (2 / 3 + 0.5) / 2,                 # a, b; c has no view with a grasp
+        "user10": (0.5 + 0.5 + 0) / 3, "user100": (1 / 3 + 0.5 + 0) / 3})
+    # a model that is better where it grasps but leaves more views empty loses to one that grasps more often
+    rows = {"precise": {"sim10": 0.9, "user10": 0.3, "user100": 0.3},
+            "steady": {"sim10": 0.6, "user10": 0.5, "user100": 0.2},
+            "steadier": {"sim10": 0.5, "user10": 0.5, "user100": 0.4}}
+    assert E.rank_models(rows) == ["steadier", "steady", "precise"]
+    for r in rows.values():
+        r.update(grasps=1.0, empty_views=0.0, empty_objects=0, objects=3, sim100=0.5)
+    lines = load_script("benchmarks/predict_models.py").table(rows).splitlines()
+    assert [line.split("|")[1].strip() for line in lines[2:]] == ["`steadier`", "`steady`", "`precise`"]
+
+
+def test_predict_like_predict_returns_what_predict_returns_for_each_view():
+    """Each record holds exactly `l2g predict`'s grasps for the view's cloud (its sampling,
+    its recentring: the second view lies 10 cm off the z axis)."""
+    import torch
+    from l2g.data.views import camera_poses, render_view
+    from l2g.inference import predict_cloud
+    from l2g.models.l2g import L2G
+
+    box = trimesh.creation.box((0.04, 0.06, 0.08))
+    box.apply_translation([0, 0, 0.04])
+    positions, quats = camera_poses(2, np.random.default_rng(0))
+    clouds = [render_view(box, positions[0], quats[0]), render_view(box, positions[1], quats[1]) + [0.1, 0, 0]]
+
+    class Views:
+        def num_views(self, shape):
+            return 2
+
+        def cloud(self, shape, view):
+            return clouds[view]
+
+    torch.manual_seed(0)
+    model = L2G(encoder="pointnet", n_samples=32, neighbourhood=16, score_threshold=0.0, init="torch").eval()
+    extra = {"fingerprint": {"n_points": 256}}
+    records = E.predict_like_predict(model, extra, Views(), ["box"], views=3, progress=False)
+    assert [(r["shape"], r["view"], r["recentred"]) for r in records] == [("box", 0, False), ("box", 1, True)]
+    for r, cloud in zip(records, clouds):
+        expected = predict_cloud(cloud, model=model, extra=extra, warn=lambda line: None)
+        assert len(expected["scores"]) > 0
+        for key in ("centers", "quaternions", "widths", "contacts", "scores"):
+            np.testing.assert_array_equal(r[key], expected[key], err_msg=key)

@@ -156,7 +156,7 @@ def test_an_off_centre_cloud_is_recentred_and_gives_the_centred_clouds_grasps_mo
     centred = box - np.r_[box[:, :2].mean(axis=0), 0.0]
     np.save(tmp_path / "centred.npy", centred)
     np.save(tmp_path / "off.npy", centred + [0.3, 0.0, 0.0])
-    model = inference.RELEASED_MODEL
+    model = REPO / "release" / "procedural" / "l2g_deco.pt"
     assert main(["predict", "--cloud", str(tmp_path / "centred.npy"), "--model", str(model),
                  "--out", str(tmp_path / "centred.npz")]) == 0
     assert capsys.readouterr().err == ""
@@ -218,24 +218,29 @@ def test_the_example_clouds_are_benchmark_views_in_its_frame(load_script):
     assert name == "mug_025"
 
 
-def test_default_model_is_the_trained_one_else_the_shipped_one_else_an_error_naming_the_fix(tmp_path,
-                                                                                           monkeypatch):
-    trained = tmp_path / "models" / "procedural" / "l2g_deco_seed0.pt"
-    shipped = tmp_path / "release" / "procedural" / "l2g_deco.pt"
+def test_the_default_model_is_the_shipped_one_the_docs_name_and_its_absence_names_the_fix(tmp_path, monkeypatch):
+    """`predict` and `demo` default to inference.DEFAULT_MODEL, a shipped release file, the one
+    README.md, examples/README.md and docs/benchmarks.md name as the default beside the
+    command that measures it (benchmarks/predict_models.py)."""
+    name = inference.DEFAULT_MODEL.relative_to(REPO).as_posix()
+    assert name.startswith("release/") and inference.DEFAULT_MODEL.is_file()
+    assert inference.default_model() == inference.DEFAULT_MODEL
+    assert name in inference.MODEL_HELP and name in inference.PREDICT_EPILOG      # --help says which
+    for doc in ("README.md", "examples/README.md", "docs/benchmarks.md"):
+        text = " ".join((REPO / doc).read_text().split())
+        assert f"default `--model` is `{name}`" in text, doc
+        assert "benchmarks/predict_models.py" in text, doc
+    from l2g.cli import build_parser
+    for command in ("predict", "demo"):
+        args = build_parser().parse_args([command, "--cloud", "x.npy", "--out", "o"])
+        assert args.model is None            # resolved by default_model()
+    missing = tmp_path / "release" / "gpnet" / "l2g_deco.pt"
     monkeypatch.setattr(inference, "REPO", tmp_path)
-    monkeypatch.setattr(inference, "TRAINED_MODEL", trained)
-    monkeypatch.setattr(inference, "RELEASED_MODEL", shipped)
+    monkeypatch.setattr(inference, "DEFAULT_MODEL", missing)
     with pytest.raises(inference.InputError) as err:
         inference.default_model()
     message = str(err.value)
-    assert "dvc repro train_l2g@l2g_deco-0" in message and "release/procedural/l2g_deco.pt" in message
-    assert "dvc pull" not in message and "\n" not in message
-    shipped.parent.mkdir(parents=True)
-    shipped.write_bytes(b"x")
-    assert inference.default_model() == shipped
-    trained.parent.mkdir(parents=True)
-    trained.write_bytes(b"x")
-    assert inference.default_model() == trained
+    assert "git checkout -- release/gpnet/l2g_deco.pt" in message and "--model" in message and "\n" not in message
 
 
 def test_demo_writes_grasps_and_a_page_and_says_how_long_it_took(scene):
@@ -252,8 +257,6 @@ def test_demo_writes_grasps_and_a_page_and_says_how_long_it_took(scene):
     assert f"{len(g['scores'])} grasps -> " in out and "mug.npy (3069 points)" in out and "done in " in out
 
 
-@pytest.mark.skipif(not (inference.TRAINED_MODEL.is_file() or inference.RELEASED_MODEL.is_file()),
-                    reason="no default model yet (models/procedural/l2g_deco_seed0.pt or release/procedural/l2g_deco.pt)")
 def test_demo_with_the_default_model_finds_grasps_on_the_example(tmp_path):
     r = run_cli("demo", "--out", tmp_path)
     assert r.returncode == 0, r.stderr

@@ -24,6 +24,11 @@ GPNet's network runs once per view: ``predict(nms=False)`` gives the grasps befo
 (sorted by score), and its NMS (:func:`nms_records`, the thresholds in its checkpoint)
 is applied to them after, the same grasps ``predict()`` returns; the NMS time is added
 to the view's ``seconds``.
+
+The shipped models as a user runs them (benchmarks/predict_models.py, which picks
+``l2g predict``'s default): :func:`predict_like_predict` predicts through
+:func:`l2g.inference.predict_cloud` itself, and :func:`predict_summary` and
+:func:`rank_models` score and rank the simulated records.
 """
 from __future__ import annotations
 
@@ -353,3 +358,52 @@ def time_runs(params, runs: list[str], study, progress: bool = True, rounds: int
         mean = pd.DataFrame(records).groupby("shape", sort=True)["seconds"].mean()
         per_object += [{"method": method, "run": run, "shape": k, "seconds": v} for k, v in mean.items()]
     return pd.DataFrame(rows), pd.DataFrame(per_object)
+
+
+# --------------------------------------------------------------------------- the models as `l2g predict` runs them
+def predict_like_predict(model, extra: dict | None, data: GPNetData, shapes: list[str], views: int,
+                         progress: bool = True, desc: str = "predicting") -> list[dict]:
+    """What `l2g predict` returns on views 0..views-1 of each shape: one record per view.
+
+    Each view's cleaned cloud (``data.cloud``: the table dropped, as ``--remove-table`` and a
+    user's segmentation would) goes through :func:`l2g.inference.predict_cloud` with the
+    checkpoint's ``extra``: its point count, its sampling seed and its recentring, so the
+    grasps are exactly a user's.  ``recentred`` says whether the view was recentred."""
+    from l2g.inference import predict_cloud
+
+    records = []
+    inputs = [(shape, v) for shape in shapes for v in range(min(views, data.num_views(shape)))]
+    for shape, v in tqdm(inputs, desc=desc, disable=not progress):
+        points, lines = data.cloud(shape, v), []
+        t0 = time.perf_counter()
+        grasps = predict_cloud(points, model=model, extra=extra, warn=lines.append)
+        records.append({"shape": shape, "view": v, "seconds": time.perf_counter() - t0,
+                        "recentred": bool(lines), **grasps})
+    return records
+
+
+def predict_summary(records: list[dict], data) -> dict:
+    """One model's row of the `l2g predict` benchmark (benchmarks/predict_models.py) from its
+    simulated records: ``sim10`` / ``sim100``, simulation success at top 10 / 100 % by the
+    headline protocol (a view without a grasp left out; mean over objects of the mean over
+    views); ``user10`` / ``user100``, the same with such a view counted as a failure (what a
+    user gets, and what :func:`rank_models` ranks by); ``grasps``, grasps per view;
+    ``empty_views``, the share of views without a grasp; ``empty_objects``, the objects
+    without a grasp on any view.  ``data``: anything with GPNetData's ``grasps(shape)``."""
+    per_view, _ = score_records(records, data)
+    user = pd.DataFrame(protocol_rows(records, data, "user"))
+    headline, users = metrics.summarize(per_view), metrics.summarize(user)
+    counts = pd.DataFrame({"shape": [r["shape"] for r in records], "n": [len(r["centers"]) for r in records]})
+    return {"objects": counts["shape"].nunique(), "views": len(records),
+            "grasps": float(counts["n"].mean()), "empty_views": float((counts["n"] == 0).mean()),
+            "empty_objects": int((counts.groupby("shape")["n"].sum() == 0).sum()),
+            "recentred": sum(bool(r.get("recentred")) for r in records),
+            **{f"{name}{p}": float(table.loc["simulation_success", f"top{p}"])
+               for name, table in (("sim", headline), ("user", users)) for p in (10, 100)}}
+
+
+def rank_models(rows: dict[str, dict]) -> list[str]:
+    """The models (keys of ``rows``, :func:`predict_summary` rows), the one that grasps best for
+    a user first: by simulation success at top 10 % with views without a grasp counted as
+    failures (``user10``), ties broken by ``user100``."""
+    return sorted(rows, key=lambda name: (-rows[name]["user10"], -rows[name]["user100"]))

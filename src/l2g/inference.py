@@ -26,9 +26,9 @@ The output is in the input's frame and directly usable by `python -m l2g simulat
 ``quaternions`` (N, 4) in **(w, x, y, z)** order (the gripper frame in the cloud's
 frame: x the closing axis, the palm along +z; docs/data.md), ``widths`` (N,) in metres,
 ``scores`` (N,), sorted by score.
-Without ``--model`` the default run's L2G-DeCo checkpoint is used: ``models/procedural/l2g_deco_seed0.pt``
-when `dvc repro` has trained it, else ``release/procedural/l2g_deco.pt``, the copy git ships
-(``python -m l2g.release``, the ``release`` stage).
+Without ``--model`` the shipped model that grasps real objects best is used (``DEFAULT_MODEL``,
+as ``benchmarks/predict_models.py`` measures it: this path, on held-out objects' views,
+simulated; docs/benchmarks.md).
 """
 from __future__ import annotations
 
@@ -41,10 +41,9 @@ import numpy as np
 from l2g import atomic
 
 REPO = Path(__file__).resolve().parents[2]
-#: The default run's L2G-DeCo checkpoint as `dvc repro` trains it (`train_l2g@l2g_deco-0`; not in git).
-TRAINED_MODEL = REPO / "models" / "procedural" / "l2g_deco_seed0.pt"
-#: Its git-tracked copy (the `release` stage): what a fresh clone runs.
-RELEASED_MODEL = REPO / "release" / "procedural" / "l2g_deco.pt"
+#: The default ``--model``: the shipped model (release/, in git) that grasps real objects best,
+#: by benchmarks/predict_models.py (README.md and examples/README.md name it).
+DEFAULT_MODEL = REPO / "release" / "gpnet" / "l2g_deco.pt"
 EXAMPLES = REPO / "examples"
 #: The cloud `l2g demo` runs on.
 DEMO_CLOUD = EXAMPLES / "mug.npy"
@@ -54,8 +53,6 @@ TABLE_Z = 0.002    # m: points at or below this height are the table's (l2g.data
 OFF_CENTRE = 0.05  # m: a cloud whose centroid lies farther than this from the z axis is recentred
 BELOW_TABLE = 0.01  # m: points lower than -BELOW_TABLE are warned about
 TABLE_FRACTION = 0.05  # warn when more than this fraction of the points are the table's
-MISSING_MODEL_FIX = ("run `dvc repro train_l2g@l2g_deco-0` to train it, or use the shipped "
-                     "release/procedural/l2g_deco.pt (`git checkout -- release/procedural/l2g_deco.pt` restores it)")
 
 
 class InputError(ValueError):
@@ -151,12 +148,12 @@ def load_cloud(path: str | Path, remove_table: bool = False, warn=None) -> np.nd
 
 
 def default_model() -> Path:
-    """models/procedural/l2g_deco_seed0.pt when `dvc repro` has trained it, else the shipped release/procedural/l2g_deco.pt."""
-    for path in (TRAINED_MODEL, RELEASED_MODEL):
-        if path.is_file():
-            return path
-    raise InputError(f"no L2G-DeCo checkpoint: neither {TRAINED_MODEL.relative_to(REPO)} nor "
-                     f"{RELEASED_MODEL.relative_to(REPO)} exists; {MISSING_MODEL_FIX}")
+    """``DEFAULT_MODEL``; InputError naming the fix when it is missing."""
+    if DEFAULT_MODEL.is_file():
+        return DEFAULT_MODEL
+    name = DEFAULT_MODEL.relative_to(REPO)
+    raise InputError(f"no default model: {name} is missing (`git checkout -- {name}` restores it; "
+                     "or pass --model, release/README.md lists the shipped ones)")
 
 
 def resolve_model(model_path: str | Path | None) -> Path:
@@ -318,7 +315,7 @@ CLOUD_HELP = ("one partial view of one object: (N, 3) points in metres, z up wit
               "z = 0, the object roughly centred in x, y (like examples/*.npy). A cloud spanning over 1 unit "
               "is refused (millimetres?); table points and points under the table get a warning; a "
               "centroid over 5 cm from the z axis is recentred (one warning line), the grasps moved back")
-PREDICT_EPILOG = """\
+PREDICT_EPILOG = f"""\
 what a cloud must be (the frame of the benchmark the models were trained in):
   units    metres; a cloud spanning more than 1 unit is refused (in millimetres? divide by 1000)
   frame    z up, the table plane at z = 0: the table's own points (z <= 2 mm) are dropped
@@ -340,9 +337,10 @@ recentred; valid input to `l2g simulate`):
   contacts     (N, 2, 3) m, c1 = centre - width/2 x, c2 = centre + width/2 x
   scores       (N,) the model's grasp scores (kept: at least its threshold, 0.5 for the shipped models)
 
-default model: models/procedural/l2g_deco_seed0.pt when `dvc repro` has trained it, else release/procedural/l2g_deco.pt
-(shipped with git); GPNet-PointNet++'s: release/procedural/gpnet_pointnet2.pt (float16).
+default model: {DEFAULT_MODEL.relative_to(REPO)} (shipped with git), the shipped model that grasps real objects
+best (`python benchmarks/predict_models.py` measures it); the others: release/README.md.
 """
+MODEL_HELP = f"L2G or GPNet checkpoint (default: {DEFAULT_MODEL.relative_to(REPO)}, the shipped model that grasps best)"
 
 
 def add_predict_parser(subparsers) -> None:
@@ -353,8 +351,7 @@ def add_predict_parser(subparsers) -> None:
                               epilog=PREDICT_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--cloud", required=True, help=".npy / .ply / .pcd / .xyz: " + CLOUD_HELP)
     p.add_argument("--model", default=None,
-                   help="L2G or GPNet checkpoint (default: models/procedural/l2g_deco_seed0.pt if `dvc repro` trained it, "
-                        "else the shipped release/procedural/l2g_deco.pt)")
+                   help=MODEL_HELP)
     p.add_argument("--out", required=True,
                    help="output .npz in the cloud's frame: centers, quaternions (w, x, y, z), widths, contacts, "
                         "scores (below)")
@@ -373,8 +370,7 @@ def add_demo_parser(subparsers) -> None:
                               epilog=PREDICT_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--cloud", default=None, help=f"another cloud (default: examples/{DEMO_CLOUD.name}): " + CLOUD_HELP)
     p.add_argument("--model", default=None,
-                   help="L2G or GPNet checkpoint (default: models/procedural/l2g_deco_seed0.pt if `dvc repro` trained it, "
-                        "else the shipped release/procedural/l2g_deco.pt)")
+                   help=MODEL_HELP)
     p.add_argument("--out", default="demo", metavar="DIR", help="output folder (default: demo/)")
     p.add_argument("--top", type=int, default=None, help="keep the K best grasps")
     p.add_argument("--remove-table", action="store_true", help="drop points at z <= 2 mm first")
