@@ -21,7 +21,7 @@ from pathlib import Path
 import pandas as pd
 
 from l2g.config import load_params
-from l2g.train import run_configuration
+from l2g.train import run_configuration, wall_minutes
 
 SETTINGS = {"adam, 2,000 proposals (ours)": {"optimizer": "adam", "max_proposals_train": 2000},
             "sgd + momentum, 4,000 proposals (GPNet's)": {"optimizer": "sgd", "max_proposals_train": 4000}}
@@ -47,9 +47,8 @@ def main() -> None:
             _, history = run_configuration(params, "gpnet_pointnet2", args.data, None, out / f"gpnet_{i}.pt")
             history.to_csv(out / f"gpnet_{i}.csv", index=False)
         last = history.tail(5)
-        minutes = (history["elapsed"].iloc[-1] if "elapsed" in history else history["seconds"].sum()) / 60
         rows.append({"setting": name, "epochs": len(history), **{c: last[c].mean() for c in COLUMNS if c in last},
-                     "minutes": minutes})
+                     "minutes": wall_minutes(history)})
     print(f"GPNet-PointNet++, seed 0, scale {base.scale}: means of the last 5 epochs")
     print(pd.DataFrame(rows).to_string(index=False, float_format=lambda v: f"{v:.4f}"))
 

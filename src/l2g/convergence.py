@@ -42,15 +42,18 @@ def windows(n_epochs: int) -> tuple[range, range]:
     return range(end - width + 1, end + 1), range(n_epochs - width + 1, n_epochs + 1)
 
 
-def last_fifth_change(history: pd.DataFrame, column: str = LOSS) -> float:
-    """Relative change of `column` between the two windows (NaN where the run is shorter
-    than MIN_EPOCHS or a window has no value: validation skips epochs)."""
+def window_means(history: pd.DataFrame, column: str = LOSS) -> tuple[float, float]:
+    """The means of `column` over the two windows (NaN where the run is shorter than
+    MIN_EPOCHS, or a window has no value: validation skips epochs)."""
     if column not in history or len(history) < MIN_EPOCHS:
-        return float("nan")
-    before, last = windows(len(history))
+        return float("nan"), float("nan")
     values = history.set_index("epoch")[column]
-    a = values[values.index.isin(before)].mean()
-    b = values[values.index.isin(last)].mean()
+    return tuple(float(values[values.index.isin(w)].mean()) for w in windows(len(history)))
+
+
+def last_fifth_change(history: pd.DataFrame, column: str = LOSS) -> float:
+    """Relative change of `column` between the two windows (NaN where either mean is)."""
+    a, b = window_means(history, column)
     if not np.isfinite(a) or not np.isfinite(b) or a == 0:
         return float("nan")
     return float((b - a) / abs(a))
@@ -69,10 +72,8 @@ def convergence_table(history: pd.DataFrame, columns) -> pd.DataFrame:
     for col in columns:
         if col not in history or len(history) < MIN_EPOCHS:
             continue
-        before, last = windows(len(history))
-        values = history.set_index("epoch")[col]
+        before, last = window_means(history, col)
         change = last_fifth_change(history, col)
-        rows.append({"curve": col, "window_at_80%": values[values.index.isin(before)].mean(),
-                     "last_window": values[values.index.isin(last)].mean(),
+        rows.append({"curve": col, "window_at_80%": before, "last_window": last,
                      "relative_change": change, "flat": bool(np.isfinite(change) and abs(change) < FLAT)})
     return pd.DataFrame(rows)

@@ -355,6 +355,15 @@ def summary_line(history: pd.DataFrame, seconds: float) -> str:
     return f"trained {len(history)} epochs in {seconds / 60:.1f} min  final: {figures}"
 
 
+def wall_minutes(history: pd.DataFrame) -> float:
+    """A run's wall-clock minutes: its last ``elapsed`` (validation and saving included);
+    for a history from before that column, the sum of its epochs' loop ``seconds``; NaN
+    where it has neither."""
+    if "elapsed" in history and len(history) and history["elapsed"].notna().all():
+        return float(history["elapsed"].iloc[-1]) / 60
+    return float(history["seconds"].sum()) / 60 if "seconds" in history else float("nan")
+
+
 def split_validation(train_shapes: list[str], n_val: int, seed: int) -> tuple[list[str], list[str]]:
     """Hold out `n_val` training objects (seeded) for validation curves; never test objects."""
     shapes = sorted(train_shapes)

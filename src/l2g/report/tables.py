@@ -47,17 +47,14 @@ def training_table(params, study, runs: Runs) -> pd.DataFrame:
     included; the history's ``elapsed``, else the sum of its epochs' ``seconds``), schedule,
     and the study's convergence rule on it (:mod:`l2g.convergence`)."""
     from l2g.convergence import is_converged, last_fifth_change
+    from l2g.train import wall_minutes
     rows = []
     for run in runs.names:
         method = params.train.configurations[run]["method"]
         for seed in params.seeds:
             h = read_output(study.training_csv(method, run, seed))
-            if "elapsed" in h and h["elapsed"].notna().all():
-                seconds = h["elapsed"].iloc[-1]
-            else:       # a history from before the elapsed column: the training loop alone
-                seconds = h["seconds"].sum() if "seconds" in h else float("nan")
             rows.append({"run": runs.name(run), "run_id": run, "seed": int(seed), "epochs": len(h),
-                         "views": len(h) * params.train.views_per_epoch, "minutes": float(seconds) / 60,
+                         "views": len(h) * params.train.views_per_epoch, "minutes": wall_minutes(h),
                          "last_fifth_change": last_fifth_change(h), "converged": is_converged(h)})
     return pd.DataFrame(rows)
 
