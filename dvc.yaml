@@ -249,7 +249,7 @@ stages:
       - src/l2g/sim
       - data/${benchmark}/benchmark
       - models/${benchmark}/${item.run}_seed${item.seed}.pt
-    params:
+    params: &shift_params
       - scale
       - benchmark
       - train.configurations
@@ -502,6 +502,49 @@ stages:
     params: *evaluate_params
     outs: *evaluate_curve_outs
 
+
+  # Each point on the shift objects (Table 5.2's models trained to the point's budget):
+  # notebook 06 with -p budget m, its deps and params domain_shift's, the point's model
+  # in place of the study's; it runs in the session that trained the point, like the test
+  # evaluation above, so a later session reports it from the committed CSV alone.
+  domain_shift_curve_l2g:
+    matrix:
+      run: ${curve.l2g_runs}
+      budget: ${curve.budgets}
+      seed: ${curve.seeds}
+    cmd: >-
+      python -m l2g.pipeline notebooks/06_domain_shift.ipynb 06_domain_shift_${item.run}_x${item.budget}_seed${item.seed}
+      --out reports/${benchmark}/notebooks -p run ${item.run} -p seed ${item.seed} -p budget ${item.budget}
+    deps: &shift_curve_deps
+      - notebooks/06_domain_shift.ipynb
+      - src/l2g/evaluate.py
+      - src/l2g/metrics.py
+      - src/l2g/models
+      - src/l2g/train.py
+      - src/l2g/objects
+      - src/l2g/data/views.py
+      - src/l2g/sim
+      - data/${benchmark}/benchmark
+      - models/${benchmark}/variants/x${item.budget}/${item.run}_seed${item.seed}.pt
+    params: *shift_params
+    outs: &shift_curve_outs
+      - data/${benchmark}/variants/x${item.budget}/eval/${item.run}_seed${item.seed}_shift.npz
+      - reports/${benchmark}/variants/x${item.budget}/eval/${item.run}_seed${item.seed}_shift.csv:
+          cache: false
+      - reports/${benchmark}/notebooks/06_domain_shift_${item.run}_x${item.budget}_seed${item.seed}.html:
+          cache: false
+
+  domain_shift_curve_gpnet:
+    matrix:
+      run: ${curve.gpnet_runs}
+      budget: ${curve.budgets}
+      seed: ${curve.seeds}
+    cmd: >-
+      python -m l2g.pipeline notebooks/06_domain_shift.ipynb 06_domain_shift_${item.run}_x${item.budget}_seed${item.seed}
+      --out reports/${benchmark}/notebooks -p run ${item.run} -p seed ${item.seed} -p budget ${item.budget}
+    deps: *shift_curve_deps
+    params: *shift_params
+    outs: *shift_curve_outs
   learning_curve:
     # Gathers every point (the study's runs as budget 1 and the curve's stages above) into
     # reports/<benchmark>/learning_curve.csv (`dvc plots show` draws it) and

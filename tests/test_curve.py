@@ -133,7 +133,10 @@ def test_each_curve_stage_tracks_what_its_point_is_trained_and_evaluated_with():
         model = "models/${benchmark}/variants/x${item.budget}/${item.run}_seed${item.seed}.pt"
         assert point_eval["deps"] == [model if d.startswith("models/") else d for d in evaluate["deps"]]
         assert model in point["outs"]
-        for stage in (point, point_eval):
+        shift, point_shift = stages["domain_shift"], stages[f"domain_shift_curve_{method}"]
+        assert point_shift["params"] == shift["params"] and point_shift["matrix"] == point["matrix"]
+        assert point_shift["deps"] == [model if d.startswith("models/") else d for d in shift["deps"]]
+        for stage in (point, point_eval, point_shift):
             for flag in ("-p run ${item.run}", "-p seed ${item.seed}", "-p budget ${item.budget}"):
                 assert flag in stage["cmd"], (flag, stage["cmd"])
     gather = stages["learning_curve"]
@@ -157,6 +160,9 @@ def test_each_point_is_a_stage_of_its_own_and_the_gather_follows_all_of_them(tmp
         evaluate = stages[f"evaluate_curve_{method}@{run}-{m}-{k}"]
         assert str(x.model(run, k)) in evaluate["deps"] and str(x.predictions(run, k, "test")) in evaluate["outs"]
         assert str(x.evaluation_csv(run, k, "test")) in evaluate["outs"]
+        shift = stages[f"domain_shift_curve_{method}@{run}-{m}-{k}"]
+        assert str(x.model(run, k)) in shift["deps"] and str(x.evaluation_csv(run, k, "shift")) in shift["outs"]
+        assert f"-p budget {m}" in shift["cmd"] and str(x.predictions(run, k, "shift")) in shift["outs"]
         assert f"evaluate_curve_{method}@{run}-{m}-{k}" in stages["learning_curve"]["upstream"]
     assert {f"evaluate_{m}@{r}-{k}" for m, r in (("l2g", "l2g_deco"), ("gpnet", "gpnet_pointnet2"))
             for k in (0, 1)} <= stages["learning_curve"]["upstream"]
