@@ -315,12 +315,12 @@ stages:
       gpnet_pointnet2: {flags: "--half"}
     do:
       cmd: >-
-        python -m l2g.release models/${benchmark}/${key}_seed${seeds[0]}.pt --out release/${benchmark}
+        python -m l2g.release models/${benchmark}/${curve.reported}${key}_seed${seeds[0]}.pt --out release/${benchmark}
         --name ${key} ${item.flags}
       deps:
         - src/l2g/release.py
         - src/l2g/models/checkpoint.py
-        - models/${benchmark}/${key}_seed${seeds[0]}.pt
+        - models/${benchmark}/${curve.reported}${key}_seed${seeds[0]}.pt   # curve.reported "": the study's
       outs:
         - release/${benchmark}/${key}.pt:
             cache: false
@@ -345,12 +345,15 @@ stages:
       - src/l2g/convergence.py  # the training table's rule
       - src/l2g/objects         # Figure 5.1's meshes and categories
       - reports/${benchmark}/data  # the objects without a successful annotated grasp
-      - reports/${benchmark}/eval
-      - reports/${benchmark}/train
+      - reports/${benchmark}/${curve.reported}eval   # the runs presented: curve.reported "" the study's
+      - reports/${benchmark}/${curve.reported}train
+      - reports/${benchmark}/eval/timing.csv             # the timing stage's (of the release)
+      - reports/${benchmark}/eval/timing_per_object.csv
       - data/${benchmark}/benchmark  # Figure 5.1's meshes and clouds
     params:
       - scale
       - seed            # the claims' bootstrap
+      - curve.reported
       - seeds
       - benchmark
       - train.l2g_runs

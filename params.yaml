@@ -107,6 +107,7 @@ curve:
   gpnet_runs: [gpnet_pointnet2] # each one of train.gpnet_runs
   budgets: []                   # multiples m >= 2 of the study's training
   seeds: [0]                    # each one of seeds
+  reported: ""                  # "": the report, release and timing present the study's runs; "variants/x<m>/": budget m's
 
 # where every simulation runs (docs/cluster.md); it changes no output, so no stage lists it
 simulation:

@@ -328,3 +328,48 @@ def test_the_learning_curve_cli_still_reads_its_own_rows():
     """l2g.learning_curve is a thin CLI over l2g.curve: the same figure and cells."""
     from l2g import learning_curve as LC
     assert LC.plot_curve is C.plot_curve and LC.CELLS is C.CELLS and LC.thesis_values is C.thesis_values
+
+
+# --------------------------------------------------------------------- the reported budget
+_ALL_RUNS = {"curve.l2g_runs": ["l2g_deco", "l2g_deco_variant"], "curve.gpnet_runs": ["gpnet_pointnet2", "gpnet_deco"],
+             "curve.budgets": [8]}
+
+
+def test_the_reported_runs_are_the_studys_or_one_budgets_with_every_run_and_seed():
+    assert Study.reported(_params()) == Study("gpnet")           # "": the study's own runs
+    for bad in ("x8", "variants/x8", "variants/x4/", "../x8/"):
+        assert "curve.reported" in _one_line_error(**_ALL_RUNS, **{"curve.reported": bad})
+    message = _one_line_error(**{**_ALL_RUNS, "curve.gpnet_runs": ["gpnet_pointnet2"], "curve.reported": "variants/x8/"})
+    assert "gpnet_deco" in message                                # a study run the tables would lack
+    assert "curve.seeds" in _one_line_error(**_ALL_RUNS, seeds=[0, 1], **{"curve.reported": "variants/x8/"})
+    study = Study.reported(_params(**_ALL_RUNS, **{"curve.reported": "variants/x8/"}))
+    x8 = Study("gpnet", variant="x8")
+    # the runs' files are the points'; what the report writes and the timing it reads are the benchmark's
+    assert study.model("l2g_deco", 0) == x8.model("l2g_deco", 0)
+    assert study.evaluation_csv("l2g_deco", 0, "shift") == x8.evaluation_csv("l2g_deco", 0, "shift")
+    assert study.training_csv("l2g", "l2g_deco", 0) == x8.training_csv("l2g", "l2g_deco", 0)
+    own = Study("gpnet")
+    assert (study.reports, study.figures, study.timing, study.data_reports) == \
+        (own.reports, own.figures, own.timing, own.data_reports)
+    assert study.release("l2g_deco") == own.release("l2g_deco")
+
+
+def test_the_report_and_the_release_follow_the_reported_budget(tmp_path):
+    raw = yaml.safe_load(PARAMS.read_text())
+    raw.update(benchmark="gpnet")
+    raw["curve"].update(l2g_runs=_ALL_RUNS["curve.l2g_runs"], gpnet_runs=_ALL_RUNS["curve.gpnet_runs"], budgets=[8])
+    (tmp_path / "own").mkdir(), (tmp_path / "x8").mkdir()
+    own = _resolved_stages(tmp_path / "own", yaml.safe_dump(raw))
+    raw["curve"]["reported"] = "variants/x8/"
+    x8 = _resolved_stages(tmp_path / "x8", yaml.safe_dump(raw))
+    study, point = Study("gpnet"), Study("gpnet", variant="x8")
+    for run in ("l2g_deco", "gpnet_pointnet2"):
+        assert str(study.model(run, 0)) in own[f"release@{run}"]["deps"]
+        assert str(point.model(run, 0)) in x8[f"release@{run}"]["deps"]
+        assert str(point.model(run, 0)) in x8[f"release@{run}"]["cmd"]
+        method = "l2g" if run.startswith("l2g") else "gpnet"
+        assert f"train_curve_{method}@{run}-8-0" in x8[f"release@{run}"]["upstream"]
+    assert {str(point.eval_dir), str(point.train_dir), str(study.timing)} <= x8["report"]["deps"]
+    assert str(study.eval_dir) not in x8["report"]["deps"]
+    assert {str(study.eval_dir), str(study.train_dir)} <= own["report"]["deps"]
+    assert x8["report"]["outs"] == own["report"]["outs"]           # written where the study's report is

@@ -131,6 +131,9 @@ class Curve:
     gpnet_runs: list        # GPNet ones (each one of train.gpnet_runs)
     budgets: list           # multiples m >= 2 of the study's training; the study's own runs are m = 1
     seeds: list             # seeds of each point (each one of `seeds`)
+    # the runs the report, the release and the timing present: "" the study's own, or
+    # "variants/x<m>/" (m one of budgets): the points of budget m, every study run and seed
+    reported: str
 
 
 @dataclasses.dataclass(frozen=True)
@@ -395,6 +398,17 @@ def _check_curve(params: Params) -> None:
         if seed not in params.seeds:
             raise ConfigError(f"params.yaml: curve.seeds lists {seed}, which is not in seeds {params.seeds!r}: "
                               "the curve's budget 1 is the study's run of that seed")
+    if c.reported:
+        allowed = [f"variants/x{b}/" for b in budgets]
+        if c.reported not in allowed:
+            raise ConfigError(f"params.yaml: curve.reported is '' (the study's own runs) or 'variants/x<m>/' with m "
+                              f"one of curve.budgets ({', '.join(allowed) or 'none listed'}); got {c.reported!r}")
+        missing = [r for r in (*params.train.l2g_runs, *params.train.gpnet_runs) if r not in (*c.l2g_runs, *c.gpnet_runs)]
+        if missing or sorted(c.seeds) != sorted(params.seeds):
+            raise ConfigError(f"params.yaml: curve.reported = {c.reported!r} presents the curve's points in place of "
+                              "the study's runs, so the curve lists every study run and seed: "
+                              + (f"add {', '.join(missing)} to curve.l2g_runs / curve.gpnet_runs" if missing
+                                 else f"curve.seeds {c.seeds!r} should be seeds {params.seeds!r}"))
 
 
 def _check_runs(train: Train) -> None:

@@ -22,7 +22,8 @@ Variants of the study keep their models, predictions and reports in a
 pretrained encoder: the learning curve's points of budget ``m`` (dvc.yaml's
 ``*_curve_*`` stages, :mod:`l2g.curve`) in ``variants/x<m>/``, and the experiments
 outside the pipeline (``l2g.learning_curve``: other model options) in folders named by
-their options.
+their options.  The report presents either the study's runs or one budget's points
+(:meth:`Study.reported`, params.yaml's ``curve.reported``).
 """
 from __future__ import annotations
 
@@ -40,6 +41,9 @@ class Study:
     benchmark: str
     root: Path = Path(".")
     variant: str = ""       # "" is the pipeline's own study; else variants/<variant>/
+    # the variant's runs (models, predictions, train/, eval/) under the benchmark's own
+    # report, figures, data reports and timing: the study the report presents (`reported`)
+    runs_only: bool = False
 
     def _own(self, base: Path) -> Path:
         return base / "variants" / self.variant if self.variant else base
@@ -47,6 +51,14 @@ class Study:
     @classmethod
     def of(cls, params, root: str | Path = ".") -> "Study":
         return cls(params.benchmark, Path(root))
+
+    @classmethod
+    def reported(cls, params, root: str | Path = ".") -> "Study":
+        """The runs the report, the release and the timing present (params.yaml's
+        ``curve.reported``): the study's own, or the learning curve's points of one budget
+        (``variants/x<m>/``), reported in the benchmark's own reports folder."""
+        variant = params.curve.reported.removeprefix("variants/").rstrip("/")
+        return cls(params.benchmark, Path(root), variant, runs_only=bool(variant))
 
     # ------------------------------------------------------------------ data
     @property
@@ -86,6 +98,11 @@ class Study:
     # ------------------------------------------------------------------ reports
     @property
     def reports(self) -> Path:
+        return self.root / "reports" / self.benchmark if self.runs_only else self.run_reports
+
+    @property
+    def run_reports(self) -> Path:
+        """Where the runs' committed CSVs live: ``train/`` and ``eval/``."""
         return self._own(self.root / "reports" / self.benchmark)
 
     @property
@@ -106,10 +123,14 @@ class Study:
 
     @property
     def eval_dir(self) -> Path:
-        return self.reports / "eval"
+        return self.run_reports / "eval"
+
+    @property
+    def train_dir(self) -> Path:
+        return self.run_reports / "train"
 
     def training_csv(self, method: str, run: str, seed: int) -> Path:
-        return self.reports / "train" / method / f"{run_key(run, seed)}.csv"
+        return self.train_dir / method / f"{run_key(run, seed)}.csv"
 
     def evaluation_csv(self, run: str, seed: int, split: str, kind: str | None = None) -> Path:
         """Per view (``kind`` None), or, of the test split, ``precision`` / ``protocols`` and
@@ -118,11 +139,11 @@ class Study:
 
     @property
     def timing(self) -> Path:
-        return self.eval_dir / "timing.csv"
+        return self.reports / "eval" / "timing.csv"
 
     @property
     def timing_per_object(self) -> Path:
-        return self.eval_dir / "timing_per_object.csv"
+        return self.reports / "eval" / "timing_per_object.csv"
 
     @property
     def pretrain_metrics(self) -> Path:

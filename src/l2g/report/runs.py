@@ -76,9 +76,9 @@ def evaluated_runs(study, split: str = "test") -> dict[str, list[int]]:
 def read_history(study, run: str, seed: int) -> pd.DataFrame:
     """A run's training CSV of one seed (``train/<method>/<run>_seed<k>.csv``, whichever
     method's folder holds it); a missing one is an error naming where it was looked for."""
-    found = sorted((study.reports / "train").glob(f"*/{run_key(run, seed)}.csv"))
+    found = sorted(study.train_dir.glob(f"*/{run_key(run, seed)}.csv"))
     if not found:
-        raise ValueError(f"{study.reports / 'train' / '<method>' / (run_key(run, seed) + '.csv')}: missing "
+        raise ValueError(f"{study.train_dir / '<method>' / (run_key(run, seed) + '.csv')}: missing "
                          "(the training CSV that the train stage writes beside the evaluation's)")
     return pd.read_csv(found[0])
 
