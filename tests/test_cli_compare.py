@@ -155,3 +155,25 @@ def test_help_says_what_it_reads(capsys):
     for words in ("eval/<run>_seed<k>_<split>.csv", "train/<method>/<run>_seed<k>.csv", "no model or data needed",
                   "95 % bootstrap interval", "VARIANT/"):
         assert words in flat, words
+
+
+def test_its_means_are_the_report_tables_cells(tmp_path, capsys):
+    """A run of two seeds, seed 2 leaving both views of obj_00 without a grasp: the mean
+    compare prints is the report's table cell (l2g.metrics.summarize of both seeds' rows,
+    the mean of the seeds' means), not the seeds' views pooled per object (mutation: those
+    give 47.2 here, against 46.1)."""
+    from l2g.metrics import summarize
+
+    reports = tmp_path / "reports" / "bench"
+    _write_run(reports, "l2g", "holed", 0, BASE + 0.1)
+    _write_run(reports, "l2g", "holed", 2, BASE - 0.1, empty={(0, 0), (0, 1)})
+    _write_run(reports, "gpnet", "base", 0, BASE)
+    both = pd.concat([pd.read_csv(reports / "eval" / f"holed_seed{k}_test.csv").assign(seed=k) for k in (0, 2)])
+    cell = 100 * summarize(both).loc["simulation_success", "top10"]
+    pooled = 100 * both.query("metric == 'simulation_success'").groupby("shape")["top10"].mean().mean()
+    code, out, err = _compare(capsys, "--root", tmp_path, "--benchmark", "bench", "--metric", "simulation_success",
+                              "holed", "base")
+    assert code == 0, err
+    assert "A holed seeds 0, 2 4 epochs 2 of 48 views without a grasp (4.2 %)" in _flat(out)
+    assert float(_rows(out)[0][1]) == pytest.approx(cell, abs=0.051)
+    assert abs(cell - pooled) > 0.2                                # the fixture tells the two apart

@@ -328,3 +328,36 @@ def test_the_learning_curve_cli_still_reads_its_own_rows():
     """l2g.learning_curve is a thin CLI over l2g.curve: the same figure and cells."""
     from l2g import learning_curve as LC
     assert LC.plot_curve is C.plot_curve and LC.CELLS is C.CELLS and LC.thesis_values is C.thesis_values
+
+
+def test_a_points_line_is_the_mean_of_its_seeds_as_table_5_1_takes_it(tmp_path):
+    """Budget 1 with two seeds, seed 1 leaving a view without a grasp: the curve's line
+    passes through l2g.metrics.summarize of both seeds' per-view rows, Table 5.1's cell and
+    the claims' run mean (mutation: the seeds' views pooled per object give 33.3, not 32.5)."""
+    import matplotlib.pyplot as plt
+
+    import numpy as np
+    from l2g import claims
+    from l2g.metrics import summarize
+
+    params = _curve_params(budgets=[])
+    _write_curve(tmp_path, params, {(1, 0): 0.40, (1, 1): 0.30})
+    study = C.point_study(params, 1, tmp_path)
+    path = study.evaluation_csv("l2g_deco", 1, "test")
+    holed = pd.read_csv(path)
+    holed.loc[holed["view"] == 1, ["top10", "top30", "top50", "top100"]] = 0.1
+    holed.loc[(holed["shape"] == "a") & (holed["view"] == 1), ["top10", "top30", "top50", "top100"]] = np.nan
+    holed.to_csv(path, index=False)
+    both = pd.concat([pd.read_csv(study.evaluation_csv("l2g_deco", k, "test")).assign(seed=k) for k in (0, 1)])
+    cell = 100 * summarize(both).loc["simulation_success", "top10"]
+    assert cell == pytest.approx(100 * claims.run_mean(claims.per_object(both, "simulation_success", "top10")))
+    pooled = 100 * both[both["metric"] == "simulation_success"].groupby("shape")["top10"].mean().mean()
+    assert abs(cell - pooled) > 0.5                                     # the fixture tells the two apart
+    table = C.gather(params, tmp_path)
+    assert sorted(table["sim_top10"]) == pytest.approx(sorted([40.0, 100 * np.mean([0.3, 0.2])]))
+    fig = C.plot_curve(table)
+    try:
+        line = fig.axes[0].get_lines()[0]
+        assert list(line.get_ydata()) == pytest.approx([cell], abs=0.01)
+    finally:
+        plt.close(fig)

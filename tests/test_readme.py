@@ -2,6 +2,7 @@
 reports, links to the works it reproduces, nothing outside the repository."""
 import json
 import re
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -169,3 +170,53 @@ def test_the_ablations_baseline_row_matches_the_committed_procedural_metrics():
             assert shown == value, column
         else:
             assert float(shown) == pytest.approx(value), column
+
+
+def test_the_answer_shows_the_claims_mean_each_seed_and_the_empty_share(tmp_path):
+    """A report of two seeds, seed 1 leaving one view without a grasp: the answer's cell is
+    the mean of the seeds' values (the claims' run mean, so that the verdicts' estimate is
+    the difference of two cells; mutation: the seeds' views pooled per object show 35.6,
+    not 33.3), each seed's value after it, and the share of test views left without a
+    grasp beside every row; the index's side-by-side rows show them too."""
+    import numpy as np
+
+    from l2g import claims as C
+    from l2g import report as R
+    from l2g.metrics import METRICS, PERCENT_COLUMNS
+
+    def per_view(level, seed, holed=False):
+        rows = pd.DataFrame([{"shape": s, "view": v, "metric": m, "seed": seed,
+                              **dict.fromkeys(PERCENT_COLUMNS, level + 0.1 * i + (0.2 if v and holed else 0.0))}
+                             for i, s in enumerate("abc") for v in (0, 1) for m in METRICS])
+        if holed:
+            rows.loc[(rows["shape"] == "a") & (rows["view"] == 1), PERCENT_COLUMNS] = np.nan
+        return rows
+
+    l2g = pd.concat([per_view(0.4, 0), per_view(0.0, 1, holed=True)], ignore_index=True)
+    gpnet = pd.concat([per_view(0.2, 0), per_view(0.2, 1)], ignore_index=True)
+    names = {"gpnet_pointnet2": "GPNet-PointNet++", "l2g_deco": "L2G-DeCo"}
+    thesis = R.thesis_by_name(R.load_thesis())["5.1"]
+    reports = tmp_path / "reports" / "gpnet"
+    reports.mkdir(parents=True)
+    R.results_table({"gpnet_pointnet2": gpnet, "l2g_deco": l2g}, names, thesis).to_csv(
+        reports / "table_5_1.csv", index=False)
+    claim = C.outperforms("table_5_1", "L2G-DeCo outperforms GPNet", "every", ("L2G-DeCo", l2g),
+                          {"GPNet-PointNet++": gpnet}, 0, n_boot=200)
+    C.claims_table([claim]).to_csv(reports / "claims.csv", index=False)
+    block = readme.answer_block(reports)
+    seed0, seed1 = 0.5, np.mean([0.0, 0.2, 0.3])                 # object a: view 0 only
+    mean = C.run_mean(C.per_object(l2g, "simulation_success", "top10"))
+    pooled = l2g[l2g["metric"] == "simulation_success"].groupby("shape")["top10"].mean().mean()
+    assert mean == pytest.approx((seed0 + seed1) / 2) and abs(mean - pooled) > 0.02
+    assert "ours (thesis) [seed 0 / 1]" in block and "| test views without a grasp (%) |" in block
+    assert f"| L2G-DeCo | {100 * mean:.1f} (91.0) [{100 * seed0:.1f} / {100 * seed1:.1f}] |" in block
+    assert block.splitlines()[4].endswith(f"| {100 / 12:.1f} [0.0 / {100 / 6:.1f}] |")     # L2G-DeCo's row
+    assert "| GPNet-PointNet++ | 30.0 (90.0) [30.0 / 30.0] |" in block
+    quantity = next(q for q in claim.quantities if q.label.endswith("simulation success, top 10 %"))
+    assert quantity.estimate == pytest.approx(mean - 0.3)
+    shutil.copytree(reports, tmp_path / "reports" / "procedural")
+    section = readme.index_page(tmp_path / "reports").split("## Between the benchmarks")[1]
+    assert "each seed's in brackets" in section
+    cells = f"{100 * mean:.1f} [{100 * seed0:.1f} / {100 * seed1:.1f}]"
+    assert f"| L2G-DeCo, simulation success, 10 % | {cells} |" in section
+    assert f"| L2G-DeCo, test views without a grasp (%) | {100 / 12:.1f} [0.0 / {100 / 6:.1f}] |" in section

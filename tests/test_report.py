@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 import torch
 
+from l2g import claims as C
 from l2g import report as R
 from l2g.config import load_params
 from l2g.metrics import METRICS
@@ -30,9 +31,8 @@ def test_every_thesis_cell_is_filled():
     thesis = R.thesis_by_name(R.load_thesis())
     params = load_params(ROOT / "params.yaml")
     runs = R.study_runs(params)
-    summary = pd.DataFrame(0.5, index=list(METRICS), columns=PERCENT_COLUMNS)
     for table, ids in (("5.1", runs.table_5_1), ("5.2", runs.headline), ("5.4", [runs.base, *runs.variants])):
-        df = R.results_table({r: summary for r in ids}, runs.names, thesis[table])
+        df = R.results_table({r: _per_view(0.5) for r in ids}, runs.names, thesis[table])
         assert not df[df["source"] == "thesis"][PERCENT_COLUMNS].isna().any().any(), table
     # Spot checks against the thesis: L2G-DeCo simulation success, top 10 %; Table 5.2's GPNet.
     assert thesis["5.1"][("L2G-DeCo", "simulation_success")][0] == pytest.approx(0.9095)
@@ -42,8 +42,7 @@ def test_every_thesis_cell_is_filled():
 
 def test_a_run_the_thesis_has_no_row_for_gets_a_blank_thesis_row():
     thesis = R.thesis_by_name(R.load_thesis())
-    summary = pd.DataFrame(0.5, index=list(METRICS), columns=PERCENT_COLUMNS)
-    df = R.results_table({"l2g_pointnet2": summary}, {"l2g_pointnet2": "L2G-PointNet++"}, thesis["5.1"])
+    df = R.results_table({"l2g_pointnet2": _per_view(0.5)}, {"l2g_pointnet2": "L2G-PointNet++"}, thesis["5.1"])
     assert df[df["source"] == "thesis"][PERCENT_COLUMNS].isna().all().all()
 
 
@@ -53,19 +52,28 @@ def test_bad_thesis_file_is_a_value_error(tmp_path):
 
 
 def test_shaped_markdown_one_table_per_metric():
+    """A run's row: its share of views without a grasp, ours, the thesis', the difference;
+    each seed's row (several seeds) under it, ours only."""
     rows = []
     for m in METRICS:
         for run, v in (("GPNet-DeCo", 0.5), ("L2G-DeCo", 0.8)):
-            rows.append({"metric": m, "run": run, "run_id": run.lower(), "source": "ours",
-                         **dict.fromkeys(PERCENT_COLUMNS, v)})
-            rows.append({"metric": m, "run": run, "run_id": run.lower(), "source": "thesis",
-                         **dict.fromkeys(PERCENT_COLUMNS, 0.7534)})
+            rows.append({"metric": m, "run": run, "run_id": run.lower(), "source": "ours", "seed": None,
+                         **dict.fromkeys(PERCENT_COLUMNS, v), "empty_rate": 0.1 if run == "L2G-DeCo" else 0.0})
+            if run == "L2G-DeCo":
+                rows += [{"metric": m, "run": run, "run_id": "l2g-deco", "source": "seed", "seed": k,
+                          **dict.fromkeys(PERCENT_COLUMNS, v + d), "empty_rate": e}
+                         for k, d, e in ((0, -0.1, 0.05), (1, 0.1, 0.15))]
+            rows.append({"metric": m, "run": run, "run_id": run.lower(), "source": "thesis", "seed": None,
+                         **dict.fromkeys(PERCENT_COLUMNS, 0.7534), "empty_rate": np.nan})
     md = R.shaped_markdown(pd.DataFrame(rows), "T")
     tables = [t for t in md.split("**")[1::2] if t in R.METRIC_NAMES.values()]
     assert tables == list(R.METRIC_NAMES.values())
-    assert "| L2G-DeCo | 80.0 | 80.0 | 80.0 | 80.0 | 75.3 | 75.3 | 75.3 | 75.3 | +4.7 | +4.7 | +4.7 | +4.7 |" in md
-    assert "| GPNet-DeCo | 50.0 |" in md and "-25.3" in md
-    assert md.count("| run | ours, top 10 % | ours, top 30 % |") == 3
+    assert ("| L2G-DeCo | 10.0 | 80.0 | 80.0 | 80.0 | 80.0 | 75.3 | 75.3 | 75.3 | 75.3 | +4.7 | +4.7 | +4.7 | +4.7 |"
+            in md)
+    assert "| L2G-DeCo, seed 0 | 5.0 | 70.0 | 70.0 | 70.0 | 70.0 |  |  |" in md
+    assert "| L2G-DeCo, seed 1 | 15.0 | 90.0 |" in md
+    assert "| GPNet-DeCo | 0.0 | 50.0 |" in md and "-25.3" in md and "GPNet-DeCo, seed" not in md
+    assert md.count("| run | views without a grasp (%) | ours, top 10 % | ours, top 30 % |") == 3
 
 
 # --------------------------------------------------------------------------- the report stage
@@ -147,9 +155,9 @@ def test_build_report(evaluated):
     rep = tmp_path / "reports"
     # The tables keep their columns, and ours rows are the per-view CSVs' averages.
     t51 = pd.read_csv(rep / "table_5_1.csv")
-    assert list(t51.columns) == ["metric", "run", "run_id", "source", *PERCENT_COLUMNS]
-    assert list(pd.read_csv(rep / "table_5_4.csv").columns) == ["metric", "run", "run_id", "source",
-                                                                *PERCENT_COLUMNS]
+    columns = ["metric", "run", "run_id", "source", "seed", *PERCENT_COLUMNS, "empty_rate"]
+    assert list(t51.columns) == columns and list(pd.read_csv(rep / "table_5_4.csv").columns) == columns
+    assert set(t51["source"]) == {"ours", "thesis"} and t51["seed"].isna().all()     # one seed: no seed rows
     assert list(pd.read_csv(rep / "table_5_3.csv").columns) == ["method", "run", "source", "min_s", "max_s",
                                                                 "mean_s", "machine"]
     l2g = t51[(t51["run"] == "L2G-DeCo") & (t51["source"] == "ours")]
@@ -157,7 +165,7 @@ def test_build_report(evaluated):
     assert set(t51["run_id"]) == {"gpnet_pointnet2", "gpnet_deco", "l2g_deco"}    # the variant is Table 5.4's
     for t in ("table_5_1", "table_5_2", "table_5_4"):
         df = pd.read_csv(rep / f"{t}.csv")
-        assert not df[df["source"] == "thesis"].isna().any().any()
+        assert not df[df["source"] == "thesis"][PERCENT_COLUMNS].isna().any().any()
     # GPNet's empty view is left out (headline) and counted in the empty-view table.
     gp = t51[(t51["run"] == "GPNet-PointNet++") & (t51["source"] == "ours")]
     assert gp["top10"].to_numpy() == pytest.approx([0.35] * 3)
@@ -255,6 +263,85 @@ def test_several_seeds_are_read_together(evaluated):
     assert set(claims["first_seed"]) == {0} and claims["first_seed_verdict"].notna().all()
     from l2g.readme import answer_block
     assert "| seed 0 alone |" in answer_block(tmp_path / "two")
+
+
+def _two_seeds_one_empty_view(tmp_path):
+    """Seeds 0 and 1 of every run; L2G-DeCo's seed 1 scores its views apart (view 1 0.2
+    higher) and leaves obj_0's view 0 without a grasp: pooling the seeds' views of obj_0
+    (two of seed 0, one of seed 1) gives another mean than the mean of the seeds' means.
+    Returns (params, the report, L2G-DeCo's per-view rows of both seeds)."""
+    _write_evaluations(STUDY, LEVELS, seed=1, offset=0.1)
+    one = _per_view(LEVELS["l2g_deco"] + 0.1)
+    one.loc[one["view"] == 1, PERCENT_COLUMNS] += 0.2
+    one.loc[(one["shape"] == "obj_0") & (one["view"] == 0), PERCENT_COLUMNS] = np.nan
+    one.to_csv(STUDY.evaluation_csv("l2g_deco", 1, "test"), index=False)
+    path = tmp_path / "params_seeds.yaml"
+    path.write_text((ROOT / "params.yaml").read_text().replace("\nseeds: [0]\n", "\nseeds: [0, 1]\n", 1))
+    params = load_params(path, "smoke")
+    report = R.build_report(params, STUDY, out_dir=tmp_path / "two")
+    both = pd.concat([pd.read_csv(STUDY.evaluation_csv("l2g_deco", k, "test")).assign(seed=k) for k in (0, 1)])
+    return params, report, both
+
+
+def test_a_table_cell_is_the_mean_of_its_seeds_as_the_claims_take_it(evaluated):
+    """Two seeds, one of them with an empty view: Table 5.1's cell of L2G-DeCo is the mean of
+    its seeds' single-seed values, the claims' run mean, so that the claim's point estimate
+    is the difference of the two cells (mutation: pooling the seeds' views per object, the
+    old tables' average, gives 0.850 here, not 0.858)."""
+    tmp_path, levels = evaluated
+    _, _, both = _two_seeds_one_empty_view(tmp_path)
+    t51 = pd.read_csv(tmp_path / "two" / "table_5_1.csv")
+    cell = lambda run, m, c, source="ours", seed=None: t51[  # noqa: E731
+        (t51["run_id"] == run) & (t51["metric"] == m) & (t51["source"] == source)
+        & (t51["seed"].isna() if seed is None else t51["seed"] == seed)][c].item()
+    seed0 = levels["l2g_deco"] + 0.05                                 # 0.75 on every view
+    seed1 = np.mean([np.mean([0.8 + 0.02 * i, 1.0 + 0.02 * i]) if i else 1.0 for i in range(6)])
+    pooled = np.mean([np.mean([0.7, 0.7, 1.0]) if not i else 0.75 + 0.02 * i + 0.05 for i in range(6)])
+    assert cell("l2g_deco", "simulation_success", "top10") == pytest.approx((seed0 + seed1) / 2)
+    assert abs((seed0 + seed1) / 2 - pooled) > 0.005                  # the fixture tells the two apart
+    assert cell("l2g_deco", "simulation_success", "top10", "seed", 0) == pytest.approx(seed0)
+    assert cell("l2g_deco", "simulation_success", "top10", "seed", 1) == pytest.approx(seed1)
+    for m in METRICS:
+        for c in PERCENT_COLUMNS:
+            assert cell("l2g_deco", m, c) == pytest.approx(C.run_mean(C.per_object(both, m, c))), (m, c)
+    claims = pd.read_csv(tmp_path / "two" / "claims.csv").query("claim == 'table_5_1'").set_index("quantity")
+    for m, c in (("simulation_success", "top10"), ("coverage", "top100")):
+        label = f"L2G-DeCo - GPNet-PointNet++, {m.replace('_', ' ')}, top {c[3:]} %"
+        assert claims.loc[label, "estimate"] == pytest.approx(cell("l2g_deco", m, c) - cell("gpnet_pointnet2", m, c))
+    # the share of views without a grasp: 1 of seed 1's 12, none of seed 0's
+    assert cell("l2g_deco", "simulation_success", "empty_rate", "seed", 1) == pytest.approx(1 / 12)
+    assert cell("l2g_deco", "simulation_success", "empty_rate") == pytest.approx(1 / 24)
+    empty = pd.read_csv(tmp_path / "two" / "empty_views.csv")
+    l2g = empty[(empty["run"] == "L2G-DeCo") & (empty["split"] == "test")].set_index("seed", drop=False)
+    assert l2g["empty_views"].tolist() == [1, 0, 1] and l2g["empty_rate"].iloc[0] == pytest.approx(1 / 24)
+
+
+def test_tables_md_shows_each_seed_and_the_empty_share_beside_every_rate(evaluated):
+    """With two seeds every results, count-fair and protocol row of tables.md has its
+    seeds' rows under it and the share of views without a grasp beside it; the notes say
+    how a cell averages the seeds."""
+    tmp_path, _ = evaluated
+    _two_seeds_one_empty_view(tmp_path)
+    md = (tmp_path / "two" / "tables.md").read_text()
+    assert "the mean of its seeds' values" in md and "pooled" not in md
+    seed1 = np.mean([np.mean([0.8 + 0.02 * i, 1.0 + 0.02 * i]) if i else 1.0 for i in range(6)])
+    mean, s0, s1 = (f"{100 * v:.1f}" for v in ((0.75 + seed1) / 2, 0.75, seed1))
+    # Table 5.1, simulation success: the run's row, then each seed's, each with its empty share
+    assert f"| L2G-DeCo | 4.2 | {mean} |" in md
+    assert f"| L2G-DeCo, seed 0 | 0.0 | {s0} |" in md and f"| L2G-DeCo, seed 1 | 8.3 | {s1} |" in md
+    assert md.count("| run | views without a grasp (%) | ours, top 10 % |") == 3 * 3        # Tables 5.1, 5.2, 5.4
+    for section in ("### First k grasps", "### Evaluation protocol"):
+        part = md[md.index(section):].split("\n### ")[0]
+        assert "views without a grasp (%)" in part and "| L2G-DeCo, seed 1 |" in part, section
+    table_lines = [line for line in md[md.index("### Table 5.1"):md.index("### Views without")].splitlines()
+                   if line.startswith("| ") and not line.startswith("| run ") and not line.startswith("| method")
+                   and "GPNet |" not in line and "L2G |" not in line]
+    for line in table_lines:      # every row: a run's or a seed's; the seeds of every run listed
+        label = line.split(" | ")[0][2:]
+        assert label.endswith((", seed 0", ", seed 1")) or (
+            f"| {label}, seed 0 |" in md and f"| {label}, seed 1 |" in md), line
+    empty_section = md[md.index("### Views without a grasp"):]
+    assert "| L2G-DeCo, seed 1 | test | 12 | 1 | 8.3 |" in empty_section
 
 
 def test_the_headline_runs_must_be_listed(evaluated):

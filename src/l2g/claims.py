@@ -3,7 +3,8 @@
 Every claim rests on a few quantities (differences between two methods' averages, or a
 speed ratio), each compared with a threshold (0, or 20 for "dozens of times faster").
 A method's average is the mean over its training seeds of the mean over the test objects
-(one seed: the mean over the objects).  Each quantity gets a 95 % bootstrap confidence
+(one seed: the mean over the objects), the report's table cell (:func:`l2g.metrics.summarize`;
+:func:`run_mean`).  Each quantity gets a 95 % bootstrap confidence
 interval over the objects and, with several seeds, the seeds: each of ``N_BOOT`` resamples
 (fixed seed) draws the objects with replacement, the same objects for both methods and for
 every quantity of a claim (paired), and for each method its seeds with replacement (drawn
@@ -36,7 +37,7 @@ import dataclasses
 import numpy as np
 import pandas as pd
 
-from l2g.metrics import METRICS, PERCENT_COLUMNS
+from l2g.metrics import METRICS, PERCENT_COLUMNS, object_means, seed_mean
 
 N_BOOT = 2000
 LEVEL = 0.95
@@ -148,14 +149,13 @@ def decide(sides: list[str], rule: str) -> str:
 
 # --------------------------------------------------------------------------- bootstrap
 def per_object(per_view: pd.DataFrame, metric: str, column: str) -> pd.Series | pd.DataFrame:
-    """Per-object value of one metric / column: the mean over the object's views (NaN left out).
+    """Per-object value of one metric / column: the mean over the object's views (NaN left
+    out; :func:`l2g.metrics.object_means`, the tables' own).
 
     A Series indexed by shape when `per_view` has no ``seed`` column (one seed); else a
     DataFrame with one row per seed and one column per shape (NaN where a seed lacks it)."""
-    rows = per_view[per_view["metric"] == metric]
-    if "seed" not in rows:
-        return rows.groupby("shape", sort=True)[column].mean()
-    return rows.groupby(["seed", "shape"], sort=True)[column].mean().unstack("shape")
+    means = object_means(per_view[per_view["metric"] == metric], [column])[column].droplevel("metric")
+    return means.droplevel("seed") if "seed" not in per_view else means.unstack("shape")
 
 
 def resample(n_objects: int, seed: int, n_boot: int = N_BOOT) -> np.ndarray:
@@ -216,7 +216,7 @@ def _bootstrap(tables: list, methods: list[int], combine, seed: int, n_boot: int
     seeds = {}
     for m, v in zip(methods, arrays):
         seeds.setdefault(m, resample_seeds(len(v), seed, m, n_boot))
-    est = combine(*(_seed_means(v, np.arange(n)[None], np.arange(len(v))[None])[0] for v in arrays))
+    est = combine(*(run_mean(t) for t in tables))
     return (float(est), *_interval(est, combine(*(_seed_means(v, objects, seeds[m])
                                                    for v, m in zip(arrays, methods)))))
 
@@ -232,10 +232,11 @@ def paired_ratio(a, b, seed: int, n_boot: int = N_BOOT) -> tuple[float, float, f
 
 
 def run_mean(values: pd.Series | pd.DataFrame) -> float:
-    """A run's average as the claims take it (:func:`per_object`'s output): the mean over
-    its seeds of each seed's mean over the objects, NaN left out."""
-    (array,), n = _aligned(values)
-    return float(_seed_means(array, np.arange(n)[None], np.arange(len(array))[None])[0])
+    """A run's average as the claims and the tables take it (:func:`per_object`'s output):
+    :func:`l2g.metrics.seed_mean` of each seed's mean over the objects, NaN left out; the
+    point estimate of every quantity (:func:`_bootstrap`), which the resamples redraw."""
+    per_seed = values.to_frame().T if isinstance(values, pd.Series) else values
+    return float(seed_mean(per_seed.mean(axis=1)))
 
 
 def compare_runs(a: pd.DataFrame, b: pd.DataFrame, seed: int, metrics=METRICS, columns=PERCENT_COLUMNS,

@@ -322,9 +322,9 @@ def _run_compare(args) -> int:
             print(f"  {'top ' + r.column[3:] + ' %':<22} {100 * r.a:6.1f} {100 * r.b:6.1f} {100 * r.difference:+7.1f}  "
                   f"{interval:<16} {r.side}")
     print("\n" + textwrap.fill(
-        f"Means: over a run's seeds of each seed's mean over the objects, as the claims take them (the report's "
-        f"tables pool the seeds' views per object instead, which differs where a seed leaves views without a "
-        f"grasp). Interval: {N_BOOT} resamples, fixed seed, of the objects (the same for A and B) and of each "
+        f"Means: over a run's seeds of each seed's mean over the objects (l2g.metrics.summarize), as the "
+        f"report's tables and claims take them. Interval: {N_BOOT} resamples, fixed seed, of the objects "
+        f"(the same for A and B) and of each "
         f"run's seeds apart, as the claims draw them; above / below: the whole interval on that side of 0.", 100))
     return 0
 

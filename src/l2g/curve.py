@@ -185,9 +185,10 @@ def option_label(options: str) -> str:
 
 def plot_curve(table: pd.DataFrame, thesis: dict[str, dict] | None = None):
     """Simulation success at top 10 % and 100 % against training views, one line per run
-    (and option set, where the table has an ``options`` column): the mean over its seeds,
-    each seed a dot where a point has several; the thesis' value (trained on ~98k views)
-    as a dashed level per run."""
+    (and option set, where the table has an ``options`` column): the mean of its seeds'
+    values (:func:`l2g.metrics.seed_mean`, each seed's a single-seed run's, so that a
+    budget-1 point is Table 5.1's cell), each seed a dot where a point has several; the
+    thesis' value (trained on ~98k views) as a dashed level per run."""
     import matplotlib.pyplot as plt
 
     thesis = thesis or {}
@@ -198,7 +199,7 @@ def plot_curve(table: pd.DataFrame, thesis: dict[str, dict] | None = None):
     fig, axes = plt.subplots(1, 2, figsize=(10, 4 + legend_height), sharey=True)
     for ax, p in zip(axes, (10, 100)):
         for i, ((run, name, options), g) in enumerate(curves):
-            mean = g.groupby("train_views")[f"sim_top{p}"].mean().sort_index()
+            mean = metrics.seed_mean(g[["train_views", f"sim_top{p}"]], "train_views")[f"sim_top{p}"]
             label = name + (f" ({option_label(options)})" if options else "")
             ax.plot(mean.index, mean.values, marker="o", color=f"C{i}", label=label)
             if g["train_views"].duplicated().any():       # several seeds somewhere: show each one

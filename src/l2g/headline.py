@@ -4,8 +4,8 @@
 
 reads the report's ``metrics.json`` and ``table_5_3.csv`` there and writes
 ``reports/<benchmark>/headline/<run>.json``: the run's simulation success and coverage at
-the top 10 % and 100 % of its grasps (percent, the seeds pooled: Table 5.1, as in
-``metrics.json``) and, for a run that Table 5.3 times, ``speedup``: how many times faster
+the top 10 % and 100 % of its grasps (percent, the mean of the seeds' values: Table 5.1,
+as in ``metrics.json``) and, for a run that Table 5.3 times, ``speedup``: how many times faster
 than GPNet-PointNet++ it predicts (1.0 for GPNet-PointNet++ itself).  DVC prints a row per
 file and a column per key, so a handful of keys per file keeps both benchmarks' runs in
 one table that fits a terminal (``metrics.json``, with its claims, keeps the whole set).

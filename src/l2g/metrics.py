@@ -24,7 +24,8 @@ Two protocol choices (see :func:`view_metrics`):
 A shape without a single positive ground-truth grasp (e.g. a cone steeper than the
 friction cone) has no rule-based success or coverage (NaN, left out of the averages);
 its simulation success still counts.  Values are averaged over the views of a shape,
-then over shapes (NaN left out).
+then over shapes (NaN left out): one seed's number; over several seeds, the mean of the
+seeds' numbers (:func:`summarize`, the one place every table and claim takes it from).
 """
 from __future__ import annotations
 
@@ -114,14 +115,69 @@ def view_metrics(pred_centers, pred_quats, pred_sim_success, gt_centers, gt_quat
     return out
 
 
+# --------------------------------------------------------------------------- averages
+# A run's number is made in three steps, here and nowhere else (the report's tables, the
+# claims, ``l2g compare``, the README and the learning curve all call these):
+#   1. an object's value: the mean over its views (:func:`object_means`; NaN left out: a
+#      view without a grasp under GPNet's protocol, an object without positives);
+#   2. a seed's value, as a single-seed run's: the mean over the objects (:func:`seed_summaries`);
+#   3. the run's value over several seeds: the mean of its seeds' values (:func:`seed_mean`).
+# The seeds' views are never pooled: a seed that leaves more views empty weighs as much as
+# any other.
+
+
+def _seeded(per_view: pd.DataFrame) -> pd.DataFrame:
+    return per_view if "seed" in per_view else per_view.assign(seed=0)
+
+
+def object_means(per_view: pd.DataFrame, columns=PERCENT_COLUMNS) -> pd.DataFrame:
+    """Each object's value per seed and metric: the mean over its views (NaN left out; an
+    object whose views are all NaN is NaN).  ``per_view``: rows shape, view, metric,
+    columns [, seed]; index (seed, metric, shape), seed 0 where there is no seed column."""
+    return _seeded(per_view).groupby(["seed", "metric", "shape"], sort=True)[list(columns)].mean()
+
+
+def seed_summaries(per_view: pd.DataFrame, columns=PERCENT_COLUMNS) -> pd.DataFrame:
+    """Each seed's numbers, exactly as a single-seed run's: the mean over the objects of
+    :func:`object_means` (NaN left out).  Index (seed, metric), every metric of METRICS."""
+    per_seed = object_means(per_view, columns).groupby(["seed", "metric"], sort=True).mean()
+    seeds = per_seed.index.get_level_values("seed").unique()
+    return per_seed.reindex(pd.MultiIndex.from_product([seeds, list(METRICS)], names=["seed", "metric"]))
+
+
+def seed_mean(per_seed: pd.Series | pd.DataFrame, by=None):
+    """A run's number over several seeds: the mean of its seeds' numbers (a seed without
+    one, NaN, left out).  ``per_seed``: one value per seed (a Series or a DataFrame's rows,
+    the seeds along the index); ``by``: the index levels or columns to keep apart (e.g.
+    ``"metric"``, ``"train_views"``), None for one mean over every row."""
+    return per_seed.mean() if by is None else per_seed.groupby(by, sort=True).mean()
+
+
 def summarize(per_view: pd.DataFrame, columns=PERCENT_COLUMNS) -> pd.DataFrame:
-    """Average per-view metric rows (columns shape, view, metric, top10..top100) per shape, then over shapes.
+    """A run's numbers from its per-view rows (columns shape, view, metric, top10..top100
+    and, for several seeds, seed): :func:`seed_mean` of :func:`seed_summaries`, so one
+    seed's is the mean over shapes of each shape's mean over its views.
 
     Returns one row per metric with the given columns (default top10, top30, top50, top100).
     """
-    cols = list(columns)
-    per_shape = per_view.groupby(["metric", "shape"])[cols].mean()
-    return per_shape.groupby("metric")[cols].mean().reindex(list(METRICS))
+    return seed_mean(seed_summaries(per_view, columns), "metric").reindex(list(METRICS))
+
+
+def empty_views(per_view: pd.DataFrame) -> pd.Series:
+    """Per view (index seed, shape, view): True where it holds no grasp (``n_grasps`` 0 where
+    the rows have that column, else a NaN simulation success at the top 100 %, as GPNet's
+    protocol leaves such a view)."""
+    rows = _seeded(per_view)
+    rows = rows[rows["metric"] == "simulation_success"]
+    empty = rows["n_grasps"] == 0 if "n_grasps" in rows else rows["top100"].isna()
+    return empty.set_axis(pd.MultiIndex.from_frame(rows[["seed", "shape", "view"]])).groupby(
+        level=["seed", "shape", "view"], sort=True).any()
+
+
+def empty_shares(per_view: pd.DataFrame) -> pd.Series:
+    """Each seed's share of views without a grasp (:func:`empty_views`), indexed by seed;
+    the run's share over its seeds is :func:`seed_mean` of it."""
+    return empty_views(per_view).groupby(level="seed", sort=True).mean().astype(float)
 
 
 def view_rows(shape: str, view: int, metrics: dict, counts: bool = False, **labels) -> list[dict]:

@@ -48,20 +48,52 @@ def lead_benchmark(reports_root: str | Path = "reports") -> str:
                      "run `dvc repro` first")
 
 
+def _seeds(t51: pd.DataFrame) -> list[int]:
+    """The seeds whose own rows Table 5.1 holds (source ``seed``: a report of several seeds)."""
+    if "seed" not in t51:
+        return []
+    return sorted(int(s) for s in t51.loc[t51["source"] == "seed", "seed"].dropna().unique())
+
+
+def _value(t51: pd.DataFrame, run: str, metric: str, column: str, thesis: bool = False) -> str:
+    """A run's cell as the report's Table 5.1 holds it (the mean of its seeds' values),
+    the thesis' value in parentheses (``thesis``, where the thesis has one) and each seed's
+    value in brackets where there are several: ``41.8 (91.0) [36.7 / 36.1 / 52.6]``."""
+    rows = t51[(t51["run"] == run) & (t51["metric"] == metric)]
+    text = pct(rows.loc[rows["source"] == "ours", column].iloc[0])
+    published = pct(rows.loc[rows["source"] == "thesis", column].iloc[0]) if (
+        thesis and (rows["source"] == "thesis").any()) else ""
+    seeds = rows[rows["source"] == "seed"].sort_values("seed") if "seed" in rows else rows.iloc[:0]
+    return (text + (f" ({published})" if published else "")
+            + (f" [{' / '.join(pct(v) for v in seeds[column])}]" if len(seeds) else ""))
+
+
+def _empty(t51: pd.DataFrame, run: str) -> list[str]:
+    """The run's share of views without a grasp (%), each seed's after it; [] for a report
+    written before Table 5.1 held it."""
+    if "empty_rate" not in t51:
+        return []
+    return [_value(t51[t51["metric"] == "simulation_success"], run, "simulation_success", "empty_rate")]
+
+
 def answer_block(reports: str | Path) -> str:
     """The README's answer: Table 5.1's headline cells and the verdicts, from one
-    benchmark's report folder (``reports/<benchmark>``)."""
+    benchmark's report folder (``reports/<benchmark>``).  Each cell is the report's (the
+    mean of the seeds' values, the claims' average) with the thesis' in parentheses and,
+    for several seeds, each seed's in brackets; beside them, the run's share of test views
+    without a grasp."""
     reports = Path(reports)
     t51 = pd.read_csv(reports / "table_5_1.csv")
     claims = C.claims_from_table(pd.read_csv(reports / "claims.csv"))
+    seeds = _seeds(t51)
     rows = []
     for run, g in t51.groupby("run", sort=False):
-        cells = g.set_index(["source", "metric"])
-        thesis = lambda m, c: (f" ({pct(cells.loc[('thesis', m), c])})"  # noqa: E731
-                               if ("thesis", m) in cells.index and pct(cells.loc[("thesis", m), c]) else "")
-        rows.append([run, *(pct(cells.loc[("ours", m), c]) + thesis(m, c) for m, c in HEADLINE_CELLS)])
-    table = markdown_table([f"Table 5.1, `{reports.name}` test objects: ours (thesis)", "simulation success, top 10 %",
-                            "top 100 %", "coverage, top 10 %", "top 100 %"], rows)
+        rows.append([run, *(_value(g, run, m, c, thesis=True) for m, c in HEADLINE_CELLS), *_empty(g, run)])
+    label = f"Table 5.1, `{reports.name}` test objects: ours (thesis)" + (
+        f" [seed {' / '.join(map(str, seeds))}]" if seeds else "")
+    empty = ["test views without a grasp (%)"] if "empty_rate" in t51 else []
+    table = markdown_table([label, "simulation success, top 10 %", "top 100 %", "coverage, top 10 %", "top 100 %",
+                            *empty], rows)
     return (f"{BEGIN}\n{table}\n" + verdicts_markdown(claims) + f"{END}")
 
 
@@ -75,15 +107,19 @@ def comparison(reports_root: str | Path, names: list[str]) -> str:
     """The benchmarks side by side: each run's headline cells and each claim's verdict on
     every benchmark (the first column is the lead's)."""
     root = Path(reports_root)
-    cells = {n: pd.read_csv(root / n / "table_5_1.csv").query("source == 'ours'").set_index(["run", "metric"])
-             for n in names}
+    tables = {n: pd.read_csv(root / n / "table_5_1.csv") for n in names}
+    cells = {n: t.query("source == 'ours'").set_index(["run", "metric"]) for n, t in tables.items()}
     runs = list(dict.fromkeys(r for n in names for r in cells[n].index.get_level_values("run")))
     rows = []
     for run in runs:
         for metric, col in HEADLINE_CELLS:
             label = f"{run}, {metric.replace('_', ' ')}, {col.removeprefix('top')} %"
-            rows.append([label, *(pct(cells[n].loc[(run, metric), col]) if (run, metric) in cells[n].index else ""
+            rows.append([label, *(_value(tables[n], run, metric, col) if (run, metric) in cells[n].index else ""
                                   for n in names)])
+        if any("empty_rate" in t for t in tables.values()):
+            rows.append([f"{run}, test views without a grasp (%)",
+                         *((_empty(tables[n], run) or [""])[0] if (run, "simulation_success") in cells[n].index
+                           else "" for n in names)])
     verdicts = {n: {c.key: c for c in C.claims_from_table(pd.read_csv(root / n / "claims.csv"))} for n in names}
     texts = dict(kv for n in names for kv in ((k, c.text) for k, c in verdicts[n].items()))
     claim_rows = [[text, *(verdicts[n][key].verdict if key in verdicts[n] else "" for n in names)]
@@ -91,7 +127,8 @@ def comparison(reports_root: str | Path, names: list[str]) -> str:
     header = [f"`{n}`" for n in names]
     return ("## Between the benchmarks\n\n"
             "Ours on each benchmark, from its committed report (its scale and seed: the report's first "
-            "lines). Table 5.1 (%):\n\n"
+            "lines). Table 5.1 (%" + ("; several seeds: their mean, each seed's in brackets"
+                                      if any(_seeds(t) for t in tables.values()) else "") + "):\n\n"
             + markdown_table(["run, metric, top k %", *header], rows).rstrip("\n") + "\n\nThe verdicts:\n\n"
             + markdown_table(["claim", *header], claim_rows).rstrip("\n") + "\n")
 

@@ -10,7 +10,9 @@ variants, which Table 5.4 sets beside the base model.  Table 5.2 (domain shift),
 file names) and its display name (:func:`l2g.config.run_name`, in tables and figures).
 
 CSV columns (stable, for scripts):
-* Tables 5.1 / 5.2 / 5.4: metric, run, run_id, source, top10, top30, top50, top100
+* Tables 5.1 / 5.2 / 5.4: metric, run, run_id, source, seed, top10, top30, top50, top100,
+  empty_rate; source ``ours`` (the run's value), ``seed`` (with several seeds, each seed's,
+  its number in ``seed``) or ``thesis``; empty_rate: the share of views without a grasp
 * Table 5.3: method, run, source, min_s, max_s, mean_s, machine
 * claims.csv: one row per quantity a claim rests on (see :func:`l2g.claims.claims_table`)
 Fractions in [0, 1].  The thesis' numbers: docs/thesis_tables.csv (Tables 5.1, 5.2, 5.4,
@@ -22,10 +24,12 @@ the runs, columns top 10/30/50/100 % for ours, the thesis and the difference
 Headline protocol: GPNet's (views without a grasp left out, plain rotation distance).
 
 Seeds: with several seeds (params.yaml ``seeds``) a run's per-view rows of every seed
-are read together (column ``seed``); a table cell is then the mean over the objects of
-each object's mean over its views of every seed, and the claims' intervals resample
-seeds and objects (:mod:`l2g.claims`).  Figure 5.1, the outcomes by object and Table
-5.3 use the first seed's models.
+are read together (column ``seed``); a table cell is then the mean of the seeds' values,
+each seed's computed as a single-seed run's (the mean over the objects of each object's
+mean over its views: :func:`l2g.metrics.summarize`, the claims' point estimate too), each
+seed's value on a row of its own below it, and the claims' intervals resample seeds and
+objects (:mod:`l2g.claims`).  Every row shows its share of views without a grasp.
+Figure 5.1, the outcomes by object and Table 5.3 use the first seed's models.
 
 Committed files alone: the evaluations' CSVs, the digests of their grasps
 (:mod:`l2g.digest`), the training curves and the timing, and the benchmark for Figure

@@ -41,7 +41,8 @@ def notes_markdown(params, names: dict[str, str]) -> str:
     """What the tables are of: the benchmark, scale, seeds and runs; how to read them."""
     seeds = params.seeds
     seed_note = (f"seed {seeds[0]}" if len(seeds) == 1 else
-                 f"seeds {', '.join(map(str, seeds))} (each cell pooled over the seeds' views)")
+                 f"seeds {', '.join(map(str, seeds))} (a run's cell: the mean of its seeds' values, each seed's "
+                 "computed as a single-seed run's, the claims' average; each seed's value on its own row below)")
     return (f"Benchmark `{params.benchmark}`, scale `{params.scale}`, {seed_note}; runs from params.yaml: "
             + ", ".join(f"`{r}` ({n})" for r, n in names.items()) + ". Percent with one decimal; *diff* = "
             "ours - thesis in percentage points. The thesis' numbers: docs/thesis_tables.csv (copied from the "
@@ -50,7 +51,9 @@ def notes_markdown(params, names: dict[str, str]) -> str:
             "Table 5.1's GPNet-PointNet++ thesis row is quoted by the thesis from the GPNet paper; Table 5.2's "
             "thesis GPNet row names no feature extractor and is set beside our GPNet-PointNet++. The thesis' "
             "GPNet keeps about 10 grasps per shape after NMS, L2G about 100: the top k % of each compares "
-            "different counts, hence the count-fair table (the first 1, 5, 10 grasps of each view).\n")
+            "different counts, hence the count-fair table (the first 1, 5, 10 grasps of each view). *Views without "
+            "a grasp*: the share of the views a row's averages leave out (or, where they are scored 0, count as "
+            "0), beside every row.\n")
 
 
 def figures_note(benchmark: str) -> str:
@@ -59,20 +62,34 @@ def figures_note(benchmark: str) -> str:
 
 
 # --------------------------------------------------------------------------- Tables 5.1-5.4
+EMPTY_HEADER = "views without a grasp (%)"
+
+
+def seed_label(run: str, seed) -> str:
+    """A row's label: the run's name, or 'run, seed k' for one seed's row of several."""
+    return run if pd.isna(seed) else f"{run}, seed {int(seed)}"
+
+
 def shaped_markdown(df: pd.DataFrame, title: str) -> str:
-    """Table 5.1 / 5.2 / 5.4 in the thesis' shape: one table per metric; rows = runs;
-    columns = top 10/30/50/100 % for ours, the thesis and ours - thesis (percent, pp)."""
+    """Table 5.1 / 5.2 / 5.4 in the thesis' shape: one table per metric; rows = runs, each
+    followed by its seeds' rows where there are several; columns = the share of views
+    without a grasp, top 10/30/50/100 % for ours, the thesis and ours - thesis (percent,
+    pp; a seed's row: ours only)."""
     tops = [COLUMN_NAMES[t] for t in TOPS]
-    header = ["run"] + [f"ours, {t}" for t in tops] + [f"thesis, {t}" for t in tops] + [f"diff, {t}" for t in tops]
+    header = (["run", EMPTY_HEADER] + [f"ours, {t}" for t in tops] + [f"thesis, {t}" for t in tops]
+              + [f"diff, {t}" for t in tops])
     parts = [f"### {title}\n"]
     for metric in METRICS:
         sub = df[df["metric"] == metric]
         rows = []
         for run, group in sub.groupby("run", sort=False):
-            ours = group[group["source"] == "ours"][TOPS].iloc[0]
+            ours = group[group["source"] == "ours"].iloc[0]
             thesis = group[group["source"] == "thesis"][TOPS]
             thesis = thesis.iloc[0] if len(thesis) else pd.Series(NAN4, index=TOPS)
-            rows.append([run, *map(pct, ours), *map(pct, thesis), *map(pp, ours - thesis)])
+            rows.append([run, pct(ours["empty_rate"]), *map(pct, ours[TOPS]), *map(pct, thesis),
+                         *map(pp, ours[TOPS] - thesis)])
+            rows += [[seed_label(run, r["seed"]), pct(r["empty_rate"]), *map(pct, r[TOPS]), *[""] * (2 * len(TOPS))]
+                     for _, r in group[group["source"] == "seed"].iterrows()]
         parts.append(f"**{METRIC_NAMES[metric]}** (%, the top k % of each view's grasps by score; diff = ours - "
                      "thesis, percentage points; blank: the thesis has no such row)\n\n"
                      + markdown_table(header, rows))
@@ -105,13 +122,18 @@ def timing_markdown(t53: pd.DataFrame, title: str) -> str:
 # --------------------------------------------------------------------------- count-fair and protocol tables
 def _per_metric_markdown(df: pd.DataFrame, label_cols: list[str], value_cols: list[str], note: str,
                          extra: dict | None = None) -> str:
+    """One table per metric: the label columns (``run`` as :func:`seed_label` gives it, a
+    seed's row under its run's), the ``extra`` columns formatted, the share of views without
+    a grasp, then the values in percent."""
     parts = []
     extra = extra or {}
     for metric in METRICS:
         sub = df[df["metric"] == metric]
-        rows = [[*(str(getattr(r, c)) for c in label_cols), *(f(getattr(r, c)) for c, f in extra.items()),
+        rows = [[*(seed_label(r.run, r.seed) if c == "run" else str(getattr(r, c)) for c in label_cols),
+                 *(f(getattr(r, c)) for c, f in extra.items()), pct(r.empty_rate),
                  *(pct(getattr(r, c)) for c in value_cols)] for r in sub.itertuples()]
-        header = [COLUMN_NAMES.get(c, c.replace("_", " ")) for c in [*label_cols, *extra, *value_cols]]
+        header = [*(COLUMN_NAMES.get(c, c.replace("_", " ")) for c in [*label_cols, *extra]), EMPTY_HEADER,
+                  *(COLUMN_NAMES.get(c, c.replace("_", " ")) for c in value_cols)]
         parts.append(f"**{METRIC_NAMES[metric]}** ({note})\n\n" + markdown_table(header, rows))
     return "\n".join(parts)
 
@@ -151,7 +173,8 @@ def closer_protocol(protocols: pd.DataFrame, t51: pd.DataFrame, run: str) -> dic
     out = {}
     thesis = t51[(t51["run"] == run) & (t51["source"] == "thesis")].set_index("metric")
     for metric in ("rule_based_success", "coverage"):
-        sub = protocols[(protocols["run"] == run) & (protocols["metric"] == metric)].set_index("protocol")
+        sub = protocols[(protocols["run"] == run) & (protocols["metric"] == metric)
+                        & protocols["seed"].isna()].set_index("protocol")
         pair = ["GPNet's (headline)", "original L2G: contact midpoints vs poses"]
         if not set(pair) <= set(sub.index) or metric not in thesis.index:
             continue
@@ -177,9 +200,11 @@ def training_markdown(training: pd.DataFrame, title: str) -> str:
 
 
 def empty_views_markdown(empty: pd.DataFrame, title: str) -> str:
-    return (f"### {title}\n\nLeft out of the headline averages (GPNet's protocol).\n\n" + markdown_table(
-        ["run", "split", "views", "empty views", "empty rate (%)"],
-        [[r.run, r.split, r.views, r.empty_views, pct(r.empty_rate)] for r in empty.itertuples()]))
+    return (f"### {title}\n\nLeft out of the headline averages (GPNet's protocol). A run's rate: the mean of its "
+            "seeds' rates.\n\n" + markdown_table(
+                ["run", "split", "views", "empty views", "empty rate (%)"],
+                [[seed_label(r.run, r.seed), r.split, r.views, r.empty_views, pct(r.empty_rate)]
+                 for r in empty.itertuples()]))
 
 
 def objects_without_positives_markdown(none: pd.DataFrame) -> str:
