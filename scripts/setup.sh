@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Sets up the study on a fresh Debian machine with Python 3.11: the system library
-# open3d needs, Chromium for figure screenshots (optional), a virtual environment in
+# open3d needs, Chromium for the browser tests (optional), a virtual environment in
 # .venv, torch (the CPU build unless L2G_TORCH_INDEX names another), the pinned packages
 # and l2g itself.
 set -euo pipefail
@@ -17,16 +17,16 @@ if ! /sbin/ldconfig -p 2>/dev/null | grep -q libusb-1.0.so.0; then
   fi
 fi
 
-# Figure 5.1's PNG is a screenshot of its meshcat page by headless Chromium; without it
-# the report draws a labelled matplotlib preview instead (and the browser test skips).
+# Headless Chromium photographs the meshcat pages and `dvc plots` pages in the tests
+# (they skip without it); the report's figures, Figure 5.1's included, need no browser.
 if ! command -v chromium >/dev/null 2>&1; then
   if [ "$(id -u)" = 0 ]; then
-    echo "setup: installing chromium (screenshots of the 3-D figures)"
+    echo "setup: installing chromium (the browser tests)"
     apt-get install -y -q chromium >/dev/null 2>&1 \
       || { apt-get update -q >/dev/null && apt-get install -y -q chromium >/dev/null; } \
-      || echo "setup: could not install chromium; figures fall back to matplotlib previews" >&2
+      || echo "setup: could not install chromium; the browser tests will skip" >&2
   else
-    echo "setup: optional: sudo apt-get install -y chromium  (screenshots of the 3-D figures)" >&2
+    echo "setup: optional: sudo apt-get install -y chromium  (the browser tests)" >&2
   fi
 fi
 

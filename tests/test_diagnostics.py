@@ -259,3 +259,26 @@ def test_a_variant_sits_beside_the_run_of_the_same_name_and_a_clash_is_refused(b
                    "--eval", str(other / "l2g_deco_seed0_test.npz"), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: two evaluation files would both write l2g_deco_seed0_test.csv") and err.count("\n") == 1
+
+
+def test_the_figure_stacks_every_outcome_in_its_one_colour(bench):
+    """The histograms stack the six simulator outcomes, each in the colour every figure
+    gives it (l2g.viz.OUTCOME_COLOURS: collide ground brown, as in outcomes_by_object.png
+    and Figure 5.1), each labelled with its count of matched grasps."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_rgba
+
+    from l2g.viz import OUTCOME_COLOURS
+    root, cyl = bench
+    e = D.grasp_errors(_cases(cyl), root)
+    fig = D.plot_diagnostics({"L2G-DeCo": D.error_histograms(e)})
+    legend = fig.axes[0].get_legend()
+    matched = e[e["matched"]]
+    codes = {name: code for code, name in D.OUTCOMES.items()}
+    assert [t.get_text() for t in legend.get_texts()] == [
+        f"{name.replace('_', ' ')} ({int((matched['status'] == codes[name]).sum())})" for name in OUTCOME_COLOURS]
+    assert [h.get_facecolor() for h in legend.legend_handles] == [to_rgba(c) for c in OUTCOME_COLOURS.values()]
+    for ax in fig.axes:
+        stacks = [c for c in ax.containers]
+        assert [{p.get_facecolor() for p in c} for c in stacks] == [{to_rgba(c)} for c in OUTCOME_COLOURS.values()]
+    plt.close(fig)

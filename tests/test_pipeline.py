@@ -382,12 +382,11 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path, smoke_p
     assert shares.sum(axis=1).to_numpy() == pytest.approx(1.0, abs=1e-4)
     assert (reports / "figures" / "outcomes_by_object.png").stat().st_size > 10_000
 
-    # Figure 5.1: the page, and a screenshot of it where a browser is installed.
-    from l2g.viz import find_chromium, foreground_fraction
+    # Figure 5.1: one drawing of every headline method, and a meshcat page of each.
+    from l2g.viz import foreground_fraction
     figures = reports / "figures"
     assert (figures / "figure_5_1_l2g_deco.html").stat().st_size > 100_000
-    if find_chromium() is not None:
-        assert foreground_fraction(figures / "figure_5_1_l2g_deco.png") >= 0.08
+    assert foreground_fraction(figures / "figure_5_1.png") >= 0.05
 
     check_learning_curve(repo, params, log)
 
@@ -404,10 +403,9 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path, smoke_p
 
 def _report_files(reports: Path) -> dict[str, bytes]:
     """The report's files: its tables, claims and metrics (the folder's own files), its
-    figures and plots, but Figure 5.1's screenshots (a browser's pixels)."""
+    figures (Figure 5.1 included: matplotlib's, no browser's pixels) and plots."""
     paths = [*reports.glob("*.*"), *(reports / "figures").iterdir(), *(reports / "plots").iterdir()]
-    return {str(p.relative_to(reports)): p.read_bytes() for p in sorted(paths)
-            if p.is_file() and not (p.name.startswith("figure_5_1_") and p.suffix == ".png")}
+    return {str(p.relative_to(reports)): p.read_bytes() for p in sorted(paths) if p.is_file()}
 
 
 def check_report_from_committed_files(repo: Path, study: Study, dvc: list[str], env: dict) -> None:
@@ -416,7 +414,7 @@ def check_report_from_committed_files(repo: Path, study: Study, dvc: list[str], 
     for bit, stays).  The report stage runs there and gives the same report, byte for byte."""
     before = _report_files(study.reports)
     assert {"table_5_1.csv", "claims.csv", "metrics.json", "diagnostics.csv", "outcomes_by_object.csv",
-            "figures/diagnostics.png", "figures/figure_5_1_l2g_deco.html"} <= set(before)
+            "figures/diagnostics.png", "figures/figure_5_1.png", "figures/figure_5_1_l2g_deco.html"} <= set(before)
     for path in (repo / "models", study.data_dir / "eval", repo / ".dvc" / "cache"):
         shutil.rmtree(path)
     r = subprocess.run([*dvc, "repro", "-s", "-f", "report"], cwd=repo, env=env, capture_output=True, text=True,

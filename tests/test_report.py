@@ -500,3 +500,175 @@ def test_diagnostics_markdown_shows_the_pooled_rows_by_outcome():
     assert "| L2G-DeCo | all grasps | 10 | 100.0 | 90.0 | -2.0 (-9.0, +3.0) | 1.5 | 4.0 |" in md
     assert "| L2G-DeCo | collide object | 3 | 30.0 | 0.0 | - (-, -) | - | - |" in md
     assert "+7.0" not in md and md.count("L2G-DeCo") == 2
+
+
+# --------------------------------------------------------------------------- the outcome figures
+def test_outcomes_by_object_labels_an_object_a_run_kept_no_grasp_of(tmp_path):
+    """A run that kept no grasp of an object has no bar on its row but the words "no grasp
+    kept" (the other run's panel has none); each outcome's bars are in that outcome's one
+    colour (l2g.viz.OUTCOME_COLOURS)."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_rgba
+
+    from l2g.diagnostics import OUTCOMES
+    from l2g.report.outcomes import NO_GRASP
+    from l2g.viz import OUTCOME_COLOURS
+    shares = dict.fromkeys(OUTCOMES.values(), 0.0)
+    rows = [{"run": "GPNet-PointNet++", "shape": "box_000", "grasps": 4, "rule_based_success": 0.5,
+             **shares, "success": 0.5, "fallen": 0.5},
+            {"run": "GPNet-PointNet++", "shape": "mug_001", "grasps": 2, "rule_based_success": 1.0,
+             **shares, "collide_ground": 1.0},
+            {"run": "L2G-DeCo", "shape": "box_000", "grasps": 8, "rule_based_success": 0.75,
+             **shares, "success": 0.25, "collide_object": 0.75}]
+    fig = R.plot_outcomes_by_object(pd.DataFrame(rows), tmp_path)
+    gpnet, l2g = fig.axes
+    rows_of = dict(zip([t.get_text() for t in gpnet.get_yticklabels()], gpnet.get_yticks()))
+    assert [t.get_text() for t in gpnet.texts] == []
+    assert [(t.get_text(), t.get_position()[1]) for t in l2g.texts] == [(NO_GRASP, rows_of["mug_001"])]
+    for ax in (gpnet, l2g):
+        bars = {c.get_label(): c for c in ax.containers}
+        assert list(bars) == [name.replace("_", " ") for name in OUTCOME_COLOURS]
+        for name, colour in OUTCOME_COLOURS.items():
+            assert {p.get_facecolor() for p in bars[name.replace("_", " ")]} == {to_rgba(colour)}
+    assert (tmp_path / "outcomes_by_object.png").stat().st_size > 10_000
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------- Figure 5.1
+FIGURE_SHAPES = ["bowl_000", "mug_001", "bowl_002"]   # the smoke scale's 2 figure objects: bowl_000, mug_001
+
+
+def _figure_digest(study, run: str, counts: dict[str, int], rng) -> pd.DataFrame:
+    """A run's Figure 5.1 digest as its evaluation writes it (returned as read back):
+    ``counts`` grasps of view 0 of each object (and as many of view 1, higher scored, which
+    the figure never draws), every simulator outcome among them, distinct scores."""
+    from l2g import atomic
+    from l2g import digest as G
+    from l2g.diagnostics import OUTCOMES
+    pred = {k: [] for k in G.NO_GRASPS}
+    for shape, n in counts.items():
+        for view in (0, 1):
+            quats = rng.normal(size=(n, 4))
+            pred["shapes"].append(np.full(n, shape)); pred["views"].append(np.full(n, view, np.int32))
+            pred["centers"].append(rng.normal(0, 0.01, (n, 3)) + [0, 0, 0.04])
+            pred["quaternions"].append(quats / np.linalg.norm(quats, axis=1, keepdims=True))
+            pred["widths"].append(rng.uniform(0.02, 0.08, n)); pred["scores"].append(rng.permutation(n) / n + view)
+            pred["status"].append(np.resize(np.array(sorted(OUTCOMES)), n)[rng.permutation(n)])
+    table = G.figure_grasps({k: np.concatenate(v) for k, v in pred.items()}, FIGURE_SHAPES[:2])
+    atomic.write_csv(table, study.evaluation_csv(run, 0, "test", "figure"), float_format=G.FLOAT_FORMATS["figure"])
+    return G.read_digest(study, run, 0, "figure")
+
+
+@pytest.fixture()
+def figure_study(tmp_path, monkeypatch):
+    """The smoke scale's Figure 5.1 inputs: GPNet-PointNet++ keeps 4 grasps of bowl_000's
+    view 0 (fewer than the figure draws) and 15 of mug_001's, L2G-DeCo 30 of bowl_000's and
+    none of mug_001's (an empty view); GPNet-DeCo has no digest.  The objects' meshes,
+    clouds and cameras (which the benchmark's renders give) are a box, points on it and a
+    camera in front."""
+    import trimesh
+
+    from l2g.data import layout as L
+    from l2g.report import figures as F
+    params = load_params(ROOT / "params.yaml", "smoke")
+    study = Study(params.benchmark, tmp_path)
+    L.write_splits(study.data_root, [], FIGURE_SHAPES)
+    rng = np.random.default_rng(3)
+    digests = {"gpnet_pointnet2": _figure_digest(study, "gpnet_pointnet2", {"bowl_000": 4, "mug_001": 15}, rng),
+               "l2g_deco": _figure_digest(study, "l2g_deco", {"bowl_000": 30, "mug_001": 0}, rng)}
+    box = trimesh.creation.box([0.06, 0.05, 0.08])
+    box.apply_translation([0, 0, 0.04])
+    monkeypatch.setattr(F, "_figure_object", lambda data, root, shape, view: {
+        "mesh": box, "cloud": np.asarray(box.sample(300, seed=1)), "camera": np.array([0.3, -0.2, 0.25])})
+    return params, study, digests
+
+
+RUNS_5_1 = ("gpnet_pointnet2", "l2g_deco", "gpnet_deco")
+
+
+def _panels(fig) -> dict:
+    """{(run, shape): (its panel's words, [each drawn segment's RGBA])} of a Figure 5.1."""
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+    out = {}
+    for ax in fig.axes:
+        if hasattr(ax, "run"):
+            lines = [c for c in ax.collections if isinstance(c, Line3DCollection)]
+            out[(ax.run, ax.shape)] = ([t.get_text() for t in ax.texts],
+                                       [tuple(c) for col in lines for c in col.get_colors()])
+    return out
+
+
+def test_figure_5_1_draws_each_methods_best_k_grasps_and_says_where_it_has_none(figure_study, tmp_path):
+    """Every method's panel of an object holds its best k grasps of view 0 by score (all of
+    them where it kept fewer, saying so), 4 segments each in its outcome's colour; a view
+    without a grasp and a run without a digest say so in their panels; one panel per
+    (method, object), no empty cell; the PNG and a meshcat page per run with a digest."""
+    from l2g.diagnostics import OUTCOMES
+    from l2g.report import figures as F
+    from l2g.viz import OUTCOME_COLOURS, foreground_fraction
+    from matplotlib.colors import to_rgba
+    params, study, digests = figure_study
+    k = 10
+    objects, panels, names, title = F.figure_5_1_panels(params, study, RUNS_5_1, k)
+    assert list(objects) == FIGURE_SHAPES[:2] and panels["gpnet_deco"] is None
+    assert "best 10 grasps by score on view 0" in title and "seed 0" in title
+    fig = F.plot_figure_5_1(objects, panels, names, k, title)
+    drawn = _panels(fig)
+    assert set(drawn) == {(run, shape) for run in RUNS_5_1 for shape in FIGURE_SHAPES[:2]}
+    for run, table in digests.items():
+        for shape in FIGURE_SHAPES[:2]:
+            mine = table[table["shape"] == shape]
+            best = mine.sort_values("score", ascending=False).head(k)
+            np.testing.assert_array_equal(panels[run][shape]["scores"], best["score"].to_numpy())
+            words, colours = drawn[(run, shape)]
+            assert sorted(colours) == sorted(to_rgba(OUTCOME_COLOURS[OUTCOMES[s]]) for s in best["status"]
+                                             for _ in range(4))
+            ok = int((best["status"] == 0).sum())
+            expected = {30: f"{ok} of 10 succeed", 15: f"{ok} of 10 succeed", 4: f"{ok} of 4 succeed (all it kept)",
+                        0: "no grasp kept\nin view 0"}[len(mine)]
+            assert expected in words, (run, shape, words)
+    for shape in FIGURE_SHAPES[:2]:
+        assert "not evaluated:\nno digest of this run" in drawn[("gpnet_deco", shape)][0]
+        assert drawn[("gpnet_deco", shape)][1] == []
+        assert shape in drawn[(RUNS_5_1[0], shape)][0]          # the name heads the object's column once
+        assert all(shape not in drawn[(run, shape)][0] for run in RUNS_5_1[1:])
+    import matplotlib.pyplot as plt
+    plt.close(fig)
+
+    png, pages = F.figure_5_1(params, study, runs=RUNS_5_1, out_dir=tmp_path / "figures", k=k)
+    assert png == tmp_path / "figures" / "figure_5_1.png" and foreground_fraction(png) > 0.03
+    assert set(pages) == {"gpnet_pointnet2", "l2g_deco"} and all(p.stat().st_size > 10_000 for p in pages.values())
+    # the same bytes again (the smoke repro compares a report from committed files with it)
+    again, pages_again = F.figure_5_1(params, study, runs=RUNS_5_1, out_dir=tmp_path / "again", k=k)
+    assert again.read_bytes() == png.read_bytes()
+    assert all(pages_again[run].read_bytes() == page.read_bytes() for run, page in pages.items())
+
+
+def test_figure_5_1_writes_every_word_at_one_size_and_names_hashes_short(figure_study):
+    """Every word of the figure but its title has one size; a GPNet hash name is cut to its
+    first 8 characters, other names stay whole."""
+    import matplotlib.pyplot as plt
+
+    from l2g.report import figures as F
+    params, study, _ = figure_study
+    objects, panels, names, _ = F.figure_5_1_panels(params, study, RUNS_5_1[:2])
+    fig = F.plot_figure_5_1(objects, panels, names, F.FIGURE_K, "the title")
+    texts = [*fig.texts, *fig.legends[0].get_texts(), *(t for ax in fig.axes for t in ax.texts)]
+    assert {t.get_fontsize() for t in texts if t.get_text() != "the title"} == {F.FONT_SIZE}
+    assert fig.texts[0].get_text() == "the title" and fig.texts[0].get_fontsize() == F.TITLE_SIZE
+    assert {t.get_text() for t in fig.texts} == {"the title", "GPNet-PointNet++", "L2G-DeCo"}
+    plt.close(fig)
+    assert F.short_name("34ae0b61b0d8aaf2d7b20fded0142d7a") == "34ae0b61\u2026"
+    assert F.short_name("738d7eb5c8800842f8060bac8721179") == "738d7eb5\u2026"
+    assert [F.short_name(s) for s in ("box005", "cylinder012", "toy_car_011")] == ["box005", "cylinder012",
+                                                                                   "toy_car_011"]
+
+
+def test_figure_5_1_fills_its_canvas():
+    """Figure 5.1's objects per block divide the objects (no empty cell), a landscape canvas
+    where the objects allow one: 8 objects of 2 methods in 2 blocks of 4."""
+    from l2g.report import figures as F
+    for n in range(1, 13):
+        for runs in (1, 2, 3):
+            assert n % F.figure_grid(n, runs) == 0, (n, runs)
+    assert F.figure_grid(8, 2) == 4 and F.figure_grid(2, 2) == 2 and F.figure_grid(8, 3) == 4

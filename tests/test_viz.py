@@ -82,3 +82,19 @@ def test_without_chromium_the_preview_is_a_labelled_matplotlib_drawing(tmp_path,
     assert write_figure(_items(2), tmp_path / "figure.html", png, "Figure 5.1 (test)") == "matplotlib"
     assert "chromium is not installed" in capsys.readouterr().out
     assert png.stat().st_size > 1000 and (tmp_path / "figure.html").is_file()
+
+
+def test_one_colour_per_simulator_outcome():
+    """Every simulator outcome has one colour, no two the same, named in words for the
+    meshcat pages; its RGB triple is matplotlib's reading of it."""
+    from matplotlib.colors import to_rgb
+
+    from l2g.diagnostics import OUTCOMES
+    assert list(viz.OUTCOME_COLOURS) == ["success", "collide_object", "collide_ground", "fallen", "untouched",
+                                         "timeout"]
+    assert set(viz.OUTCOME_COLOURS) == set(OUTCOMES.values())
+    assert len(set(viz.OUTCOME_COLOURS.values())) == len(viz.OUTCOME_COLOURS)
+    for name, colour in viz.OUTCOME_COLOURS.items():
+        assert viz.outcome_rgb(name) == pytest.approx(to_rgb(colour))
+    assert viz.outcome_key().startswith("green = success, red = collide object, brown = collide ground")
+    assert GREEN == viz.outcome_rgb("success") and RED == viz.outcome_rgb("collide_object")

@@ -364,9 +364,6 @@ def matched_values(histograms: pd.DataFrame, column: str, codes=None) -> np.ndar
     return np.repeat(rows["mm"].to_numpy(float), rows[column].to_numpy(np.int64))
 
 
-#: Outcome colours of the figure (success green, collisions red / orange, the rest grey).
-COLORS = {"success": "tab:green", "collide_object": "tab:red", "collide_ground": "tab:orange",
-          "other_failure": "0.6"}
 PANELS = (("width_error_mm", "predicted width - nearest positive's width (mm)"),
           ("axis_offset_mm", "centre offset along the closing axis (mm)"),
           ("perp_offset_mm", "centre offset perpendicular to the closing axis (mm)"))
@@ -375,15 +372,18 @@ PANELS = (("width_error_mm", "predicted width - nearest positive's width (mm)"),
 def plot_diagnostics(histograms_by_run: dict, path=None, bins: int = 40):
     """Histograms of each run's matched grasps (one row per run, ``histograms_by_run``:
     display name -> :func:`error_histograms` rows): width error, closing-axis offset and
-    perpendicular offset, stacked by simulator outcome.  Each column shares its range
+    perpendicular offset, stacked by simulator outcome (one colour each, the colours of
+    every figure: :data:`l2g.viz.OUTCOME_COLOURS`).  Each column shares its range
     (1st-99th percentile of all runs' values; values outside are counted in the edge
     bins).  The values are the histograms' (0.1 mm bins), so a figure drawn from the
     digest a clone keeps is the figure drawn from the predictions.  Returns the figure;
     saved to ``path`` when given."""
     import matplotlib.pyplot as plt
 
+    from l2g.viz import OUTCOME_COLOURS
     if not histograms_by_run:
         raise ValueError("no run to plot")
+    codes = [{name: code for code, name in OUTCOMES.items()}[name] for name in OUTCOME_COLOURS]
     fig, axes = plt.subplots(len(histograms_by_run), len(PANELS),
                              figsize=(4.2 * len(PANELS), 2.9 * len(histograms_by_run)), squeeze=False)
     pooled = {col: np.concatenate([matched_values(h, col) for h in histograms_by_run.values()]) for col, _ in PANELS}
@@ -398,9 +398,9 @@ def plot_diagnostics(histograms_by_run: dict, path=None, bins: int = 40):
             else:
                 lo, hi = 0.0, max(hi, 1.0)
             edges = np.linspace(lo, hi, bins + 1)
-            data = [np.clip(matched_values(h, col, GROUPS[g]), lo, hi) for g in COLORS]
-            ax.hist(data, bins=edges, stacked=True, color=list(COLORS.values()),
-                    label=[f"{g.replace('_', ' ')} ({len(d)})" for g, d in zip(COLORS, data)])
+            data = [np.clip(matched_values(h, col, [code]), lo, hi) for code in codes]
+            ax.hist(data, bins=edges, stacked=True, color=list(OUTCOME_COLOURS.values()),
+                    label=[f"{name.replace('_', ' ')} ({len(d)})" for name, d in zip(OUTCOME_COLOURS, data)])
             mine = matched_values(h, col)
             if len(mine):
                 ax.axvline(float(np.median(mine)), color="k", linewidth=0.8, linestyle="--")

@@ -45,7 +45,8 @@ NO_GRASPS = {"shapes": np.zeros(0, str), "views": np.zeros(0, np.int32), "center
              "quaternions": np.zeros((0, 4)), "widths": np.zeros(0), "scores": np.zeros(0),
              "status": np.zeros(0, np.int8)}
 FIGURE_VIEW = 0             # the view Figure 5.1 draws of each object
-FIGURE_GRASPS = 100         # the most grasps it draws of a view (its best by score): L2G keeps ~40-80
+FIGURE_GRASPS = 100         # the most grasps it keeps of a view (its best by score): L2G keeps ~40-80;
+#                             the figure draws each method's best l2g.report.figures.FIGURE_K of them
 #: Each kind's float format (None: full precision, every bit).
 FLOAT_FORMATS = {"outcomes": None, "diagnostics": "%.5g", "errors": "%.5g", "figure": "%.6g"}
 FIGURE_COLUMNS = ["shape", "view", "score", "status", "center_x", "center_y", "center_z",

@@ -1,8 +1,11 @@
-"""Figures: the one gripper marker every figure draws, matplotlib previews, meshcat pages.
+"""Figures: the one gripper marker every figure draws, the one colour of each simulator
+outcome, matplotlib previews, meshcat pages.
 
 :func:`gripper_segments` is the shared drawing of a grasp (GPNet's parallel_simple
 gripper as line segments: the two fingers, the bar joining them and the approach
 stem), used by the matplotlib previews and the meshcat scenes alike.
+:data:`OUTCOME_COLOURS` colours a grasp by how it ended in simulation, in every figure
+that shows outcomes (Figure 5.1, ``outcomes_by_object.png``, ``diagnostics.png``).
 """
 from __future__ import annotations
 
@@ -15,7 +18,29 @@ from l2g.geometry import quat_to_matrix
 
 FINGER_LENGTH = 0.048      # m, along the gripper z axis
 STEM_LENGTH = 0.05         # m, drawn above the bar
-GREEN, RED, GREY = (0.1, 0.7, 0.2), (0.85, 0.15, 0.1), (0.5, 0.5, 0.5)
+#: The colour of each simulator outcome (:data:`l2g.diagnostics.OUTCOMES`' names), in the
+#: order the figures stack and list them: success green, the collisions red and brown,
+#: a grasp that lifts the object and loses it orange, one that never touches it grey,
+#: a timeout purple (matplotlib's tab10 colours).
+OUTCOME_COLOURS = {"success": "#2ca02c", "collide_object": "#d62728", "collide_ground": "#8c564b",
+                   "fallen": "#ff7f0e", "untouched": "#7f7f7f", "timeout": "#9467bd"}
+COLOUR_WORDS = {"#2ca02c": "green", "#d62728": "red", "#8c564b": "brown", "#ff7f0e": "orange", "#7f7f7f": "grey",
+                "#9467bd": "purple"}   # each colour in a word, for a page without a legend
+
+
+def outcome_rgb(outcome: str) -> tuple[float, float, float]:
+    """An outcome's colour (:data:`OUTCOME_COLOURS`) as an RGB triple in [0, 1]."""
+    hexcol = OUTCOME_COLOURS[outcome].lstrip("#")
+    return tuple(int(hexcol[i:i + 2], 16) / 255 for i in (0, 2, 4))
+
+
+def outcome_key() -> str:
+    """The colours in words, for a page without a legend: "green = success, red = ..."."""
+    return ", ".join(f"{COLOUR_WORDS[c]} = {name.replace('_', ' ')}" for name, c in OUTCOME_COLOURS.items())
+
+
+GREEN, RED = outcome_rgb("success"), outcome_rgb("collide_object")   # success, failure where no outcome is known
+GREY = (0.5, 0.5, 0.5)
 
 
 def gripper_segments(centers, quats, widths) -> np.ndarray:
@@ -165,7 +190,7 @@ def meshcat_scene(items: list[dict]):
             for rgb in sorted({tuple(c) for c in colors}):
                 sel = [s for s, c in zip(segs, colors) if tuple(c) == rgb]
                 pts = np.concatenate([s.reshape(-1, 3) for s in sel]).T.astype(np.float32)
-                hexcol = int(rgb[0] * 255) << 16 | int(rgb[1] * 255) << 8 | int(rgb[2] * 255)
+                hexcol = round(rgb[0] * 255) << 16 | round(rgb[1] * 255) << 8 | round(rgb[2] * 255)
                 root[f"grasps_{hexcol:06x}"].set_object(mg.LineSegments(mg.PointsGeometry(pts),
                                                                         mg.LineBasicMaterial(color=hexcol)))
         if item.get("label", item["name"]):

@@ -91,27 +91,34 @@ def outcomes_markdown(outcomes: pd.DataFrame, worst: int = 5) -> str:
     return "\n".join(parts)
 
 
+NO_GRASP = "no grasp kept"   # the words on an object's row in a run that kept none of its grasps
+
+
 def plot_outcomes_by_object(outcomes: pd.DataFrame, out_dir: str | Path):
-    """Stacked bars per object of how its grasps end in simulation, one panel per run,
-    objects in the order of the last run's simulation success (L2G-DeCo in Table 5.1's
-    order); a dot marks the rule-based success."""
+    """Stacked bars per object of how its grasps end in simulation (the outcome colours of
+    every figure, :data:`l2g.viz.OUTCOME_COLOURS`), one panel per run, objects in the order
+    of the last run's simulation success (L2G-DeCo in Table 5.1's order); a dot marks the
+    rule-based success.  An object a run kept no grasp of has no bar there but the words
+    :data:`NO_GRASP`."""
     import matplotlib.pyplot as plt
+
+    from l2g.viz import OUTCOME_COLOURS
     runs = list(dict.fromkeys(outcomes["run"]))
     order = outcomes[outcomes["run"] == runs[-1]]["shape"].tolist()
     order += sorted(set(outcomes["shape"]) - set(order))
     fig, axes = plt.subplots(1, len(runs), figsize=(3.6 * len(runs), 0.22 * len(order) + 2.0), sharey=True,
                              squeeze=False)
-    colours = {"success": "tab:green", "collide_object": "tab:red", "collide_ground": "tab:brown",
-               "fallen": "tab:orange", "untouched": "tab:gray", "timeout": "tab:purple"}
     y = np.arange(len(order))
     for ax, run in zip(axes[0], runs):
         df = outcomes[outcomes["run"] == run].set_index("shape").reindex(order)
         left = np.zeros(len(order))
-        for name, colour in colours.items():
+        for name, colour in OUTCOME_COLOURS.items():
             values = df[name].astype(float).fillna(0.0).to_numpy()   # a run without grasps: no rows
             ax.barh(y, values, left=left, color=colour, label=name.replace("_", " "), height=0.8)
             left += values
         ax.plot(df["rule_based_success"].astype(float), y, "k.", markersize=4, label="rule-based success")
+        for row in np.flatnonzero(df["grasps"].isna().to_numpy()):
+            ax.text(0.5, y[row], NO_GRASP, ha="center", va="center", fontsize=7, color="0.3")
         ax.set_title(run, fontsize=9)
         ax.set_xlim(0, 1)
         ax.set_xlabel("share of the object's grasps")
