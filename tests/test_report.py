@@ -638,6 +638,7 @@ def test_figure_5_1_draws_each_methods_best_k_grasps_and_says_where_it_has_none(
     png, pages = F.figure_5_1(params, study, runs=RUNS_5_1, out_dir=tmp_path / "figures", k=k)
     assert png == tmp_path / "figures" / "figure_5_1.png" and foreground_fraction(png) > 0.03
     assert set(pages) == {"gpnet_pointnet2", "l2g_deco"} and all(p.stat().st_size > 10_000 for p in pages.values())
+    assert "Figure 5.1, L2G-DeCo: its best 10 grasps by score on view 0" in pages["l2g_deco"].read_text()
     # the same bytes again (the smoke repro compares a report from committed files with it)
     again, pages_again = F.figure_5_1(params, study, runs=RUNS_5_1, out_dir=tmp_path / "again", k=k)
     assert again.read_bytes() == png.read_bytes()

@@ -171,6 +171,7 @@ HASH_NAME = re.compile(r"[0-9a-f]{16,}")
 PANEL_INCHES = (2.9, 2.6)
 FONT_SIZE = 10          # points: every word of Figure 5.1 but its title
 TITLE_SIZE = 11
+BLOCK_GAP = 0.25        # inches between two blocks of objects
 
 
 def figure_5_1(params, study, runs=HEADLINE, out_dir: str | Path | None = None, k: int = FIGURE_K):
@@ -198,14 +199,13 @@ def figure_5_1(params, study, runs=HEADLINE, out_dir: str | Path | None = None, 
     fig = plot_figure_5_1(objects, panels, names, k, title)
     save_figure(fig, png, dpi=100)
     plt.close(fig)
-    pages = {}
+    pages, what = {}, title.split(": ", 1)[1].replace("each method's", "its", 1)
     for run, grasps in panels.items():
         if grasps is None:
             continue
         items = [_page_item(objects[shape], shape, grasps[shape], k, FIGURE_VIEW) for shape in objects]
         pages[run] = write_meshcat_html(items, out_dir / f"figure_5_1_{run}.html",
-                                        title=f"Figure 5.1, {names[run]}: {title.split(': ', 1)[1]}; "
-                                              + outcome_key())
+                                        title=f"Figure 5.1, {names[run]}: {what}; {outcome_key()}")
     return png, pages
 
 
@@ -313,13 +313,13 @@ def plot_figure_5_1(objects: dict[str, dict], panels: dict[str, dict | None], na
     key_cols = min(len(OUTCOME_COLOURS), max(1, int(width / 1.6)))         # the colour key's entries a row
     header = 0.25 + 0.2 * (title.count("\n") + 1)                            # inches
     footer = 0.15 + 0.25 * -(-len(OUTCOME_COLOURS) // key_cols)
-    height = rows * PANEL_INCHES[1] + header + footer
+    height = rows * PANEL_INCHES[1] + (blocks - 1) * BLOCK_GAP + header + footer
     fig = plt.figure(figsize=(width, height))
     fig.text(0.5, 1 - 0.12 / height, title, ha="center", va="top", fontsize=TITLE_SIZE)
     for b in range(blocks):
         for r, run in enumerate(runs):
             row = b * len(runs) + r
-            bottom = 1 - (header + (row + 1) * PANEL_INCHES[1]) / height
+            bottom = 1 - (header + (row + 1) * PANEL_INCHES[1] + b * BLOCK_GAP) / height
             fig.text(0.18 / width, bottom + 0.5 * PANEL_INCHES[1] / height, names[run], rotation=90,
                      ha="center", va="center", fontsize=FONT_SIZE, fontweight="bold")
             for c, shape in enumerate(shapes[b * cols:(b + 1) * cols]):
