@@ -214,19 +214,26 @@ def _md5_of(entries, path):
 @pytest.mark.parametrize("lock", list(_locks()) or ["dvc.lock"])
 def test_shipped_checkpoints_are_what_dvc_lock_says_the_pipeline_trained(lock):
     """release/<benchmark>/<run>.pt is the output the lock records for its `release@<run>`
-    stage, made from the very models/<benchmark>/<run>_seed<k>.pt that the lock records as
-    the output of its training stage."""
+    stage, made from the very model (the study's models/<benchmark>/<run>_seed<k>.pt, or a
+    learning-curve point's under variants/x<m>/ with curve.reported) that the lock records
+    as the output of the stage that trained it."""
     stages = _locks().get(lock, {})
-    released = {model: v for model, v in RELEASED.items()
-                if v[2] in stages and _md5_of(stages[v[2]]["outs"], v[0])}
+    released = {shipped: releaser for shipped, _, releaser in RELEASED.values()
+                if releaser in stages and _md5_of(stages[releaser]["outs"], shipped)}
     if not released:
         pytest.skip(f"{lock} has no `release@<run>` stage yet (run `dvc repro release`)")
-    for model, (shipped, trainer, releaser) in released.items():
+    for shipped, releaser in released.items():
         stage = stages[releaser]
         assert (REPO / shipped).is_file(), f"{shipped} is missing: `git checkout -- {shipped}`"
         assert md5(REPO / shipped) == _md5_of(stage["outs"], shipped), \
             f"{shipped} is not the file {lock}'s release stage wrote: run `dvc repro release`"
-        assert trainer in stages, f"{lock} has no {trainer}"
+        [model] = [d["path"] for d in stage["deps"] if d["path"].startswith("models/")]
+        run = Path(shipped).stem
+        assert Path(model).name == f"{run}_seed0.pt", (shipped, model)
+        trainers = [name for name, s in stages.items() if _md5_of(s.get("outs"), model)]
+        assert trainers, f"{lock} has no stage that trained {model}"
+        [trainer] = trainers
+        assert trainer.startswith(("train_", "train_curve_")) and f"@{run}-" in trainer, trainer
         assert _md5_of(stage["deps"], model) == _md5_of(stages[trainer]["outs"], model), \
             f"{shipped} was released from another {model} than {trainer} trained: run `dvc repro release`"
         # Where the trained model is here (after `dvc repro`), compare the contents too.
