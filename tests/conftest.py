@@ -1,5 +1,7 @@
 """Fixtures shared by several test files."""
 import importlib.util
+import json
+import os
 from pathlib import Path
 
 import pytest
@@ -33,3 +35,14 @@ def smoke_params_text(text: str) -> str:
 def smoke_params():
     """The edit the smoke repro makes to its copy of params.yaml (:func:`smoke_params_text`)."""
     return smoke_params_text
+
+
+def pytest_collection_modifyitems(items):
+    """Under mutmut (docs/mutation.md), a mutant's tests run fastest first (by the times of
+    mutmut's stats run): the run stops at the first failing test (-x), so a killed
+    mutant's cost is mostly that of the fastest test that kills it."""
+    stats = Path("mutmut-stats.json")           # mutmut runs the tests from mutants/
+    if "__mutmut_" not in os.environ.get("MUTANT_UNDER_TEST", "") or not stats.is_file():
+        return
+    seconds = json.loads(stats.read_text())["duration_by_test"]
+    items.sort(key=lambda item: seconds.get(item.nodeid, 0.0))

@@ -297,14 +297,23 @@ def test_the_fingerprint_follows_every_source_file_the_prepare_stage_runs(tmp_pa
     assert any(f.parent.name == "sim" for f in files) and len(files) > len(entries)
     job = {"name": "a", "split": "train", "mesh": b"v 0 0 0\n", "parts": None, "mass": 0.1, "n_pairs": 4,
            "n_views": 2, "seed": 3, "index": 0}
-    base = _prepare_module_of(copy).job_fingerprint(job)
+    copied = _prepare_module_of(copy)
+
+    def fingerprint() -> str:
+        """The copy's fingerprint as a fresh process computes it (the code digest read
+        again: it is computed once per process).  Loading the copy once, not per file,
+        keeps the test fast, most of all under mutmut, whose prepare.py is ~10x longer."""
+        copied._code_digest.cache_clear()
+        return copied.job_fingerprint(job)
+
+    base = fingerprint()
     assert base == prep.job_fingerprint(job)               # the copy is this code
     unchanged = []
     for f in files:
         text = f.read_bytes()
         f.write_bytes(text + b"\n# one more line\n")
-        if _prepare_module_of(copy).job_fingerprint(job) == base:
+        if fingerprint() == base:
             unchanged.append(f.relative_to(copy).as_posix())
         f.write_bytes(text)
     assert unchanged == [], f"a change to {unchanged} keeps the fingerprint"
-    assert _prepare_module_of(copy).job_fingerprint(job) == base
+    assert fingerprint() == base

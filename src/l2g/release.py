@@ -142,10 +142,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m l2g.release", description=__doc__.split("\n\n")[0])
     parser.add_argument("checkpoints", nargs="+", type=Path,
                         help="checkpoints to release (or, with --check, SOURCE RELEASE)")
-    parser.add_argument("--out", type=Path, default=Path("release"), help="folder of the releases (default release/)")
-    parser.add_argument("--name", help="the release's file name without .pt (one checkpoint; default: its own name)")
-    parser.add_argument("--half", action="store_true", help="float16 weights (see the module's docstring)")
-    parser.add_argument("--check", action="store_true", help="compare SOURCE and RELEASE instead of writing")
+    parser.add_argument("--out", type=Path, default=Path("release"),
+                        help="folder of the releases (default release/)")
+    parser.add_argument("--name",
+                        help="the release's file name without .pt (one checkpoint; default: its own name)")
+    parser.add_argument("--half", action="store_true",
+                        help="float16 weights (see the module's docstring)")
+    parser.add_argument("--check", action="store_true",
+                        help="compare SOURCE and RELEASE instead of writing")
     args = parser.parse_args(argv)
     try:
         if args.check:
