@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 import trimesh
 import yaml
+from scipy.spatial import cKDTree
 
 from l2g.config import load_params
 from l2g.data import prepare as prep
@@ -20,6 +21,7 @@ from l2g.data.layout import GPNetData
 from l2g.data.prepare import PRETRAIN_POINTS, data_summary, prepare_benchmark, write_pretraining_shapes
 from l2g.objects import read_obj_parts
 from l2g.pretraining import pretraining_clouds, probe_accuracy
+from l2g.sim.protocol import Status
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -317,3 +319,106 @@ def test_the_fingerprint_follows_every_source_file_the_prepare_stage_runs(tmp_pa
         f.write_bytes(text)
     assert unchanged == [], f"a change to {unchanged} keeps the fingerprint"
     assert fingerprint() == base
+
+
+# --------------------------------------------------------------------------- one object's job
+def _block_job(parts, **changes) -> dict:
+    """The job of the block, resting on z = 0, with its given convex parts (None: none)."""
+    lifted = [_box(BLOCK, (0, 0, 0.04))]
+    given = None if parts is None else _obj([_box(p.extents, p.centroid + [0, 0, 0.04]) for p in parts]).encode()
+    return {"name": "block", "split": "train", "mesh": _obj(lifted).encode(), "parts": given, "mass": 0.05,
+            "n_pairs": 3, "n_views": 2, "seed": 3, "index": 0, **changes}
+
+
+def _npy(data: bytes) -> np.ndarray:
+    import io
+    return np.load(io.BytesIO(data))
+
+
+def test_an_objects_job_writes_its_annotation_and_views_and_summarises_them():
+    """One object's job (what every worker runs): the annotated candidates and the depth
+    views in the layout's files, never its inputs (mesh, given parts, the layout marker);
+    its summary row counts the candidates, the positives and each simulator status as
+    those files hold them, and the parts the simulator built the object from."""
+    job = _block_job(TWO_HALVES)
+    result = prep._object_job(job)
+    files, row = result["files"], result["row"]
+    annotation = {f"annotations/candidate/block_{k}.npy" for k in ("c", "q", "d", "contact", "cos")}
+    assert set(files) == annotation | {"annotations/simulateResult/block.npy", "annotations/status/block.npy",
+                                       "images/block/CameraInfo.npy", "images/block/render0Depth0001.exr",
+                                       "images/block/render1Depth0001.exr"}
+    status, success = _npy(files["annotations/status/block.npy"]), _npy(files["annotations/simulateResult/block.npy"])
+    assert list(row) == prep.ROW_COLUMNS            # the order of the rows a resumed run reads back
+    assert row["name"] == "block" and row["parts"] == 2                 # the given parts, not a decomposition
+    assert row["candidates"] == len(status) == len(_npy(files["annotations/candidate/block_c.npy"])) > 0
+    assert row["positives"] == int(success.sum()) == int((status == Status.SUCCESS).sum()) > 0
+    assert {s: row[f"status_{s}"] for s in (0, 1, 2, 3, 5, 6)} == \
+        {s: int((status == s).sum()) for s in (0, 1, 2, 3, 5, 6)}
+    assert sum(row[f"status_{s}"] for s in (0, 1, 2, 3, 5, 6)) == row["candidates"]
+    assert prep._object_job(dict(job)) == result                     # pure: the same job, the same bytes
+    other = prep._object_job({**job, "index": 1})                      # each object draws from its own seed
+    assert other["files"]["annotations/candidate/block_c.npy"] != files["annotations/candidate/block_c.npy"]
+
+
+def test_an_object_without_given_parts_ships_its_decomposition():
+    """An object that came without convex parts is decomposed by its job, and that
+    decomposition (what the simulator built it from) is one of the files it writes."""
+    result = prep._object_job(_block_job(None, n_views=1))
+    parts = result["files"]["objects/block_vhacd.obj"]
+    assert result["row"]["parts"] >= 1
+    with_given = prep._object_job(_block_job(ONE_PART, n_views=1))["files"]
+    assert "objects/block_vhacd.obj" not in with_given and parts
+
+
+# --------------------------------------------------------------------------- summary and DeCo's shapes
+def test_data_summary_counts_each_split_and_category_and_names_the_statuses():
+    """The data summary (Table 4.1's counts): per (split, category) that has objects, its
+    objects, candidates, positives and positive rate (0 for an object without candidates,
+    not NaN), an object without a category under ``(no category)``; per split the
+    candidates' simulator statuses, by name."""
+    statuses = {0: [5, 5, 0, 1, 2, 4], 1: [1, 0, 0, 0, 0, 0], 2: [2, 10, 0, 2, 1, 1], 3: [1, 3, 0, 1, 1, 2],
+                5: [1, 1, 0, 1, 0, 1], 6: [0, 1, 0, 0, 1, 0]}
+    objects = pd.DataFrame({
+        "name": ["box_000", "box_001", "cup_000", "blob", "blank", "box_002"],
+        "split": ["train", "train", "train", "train", "train", "test"],
+        "category": ["box", "box", "cup", None, " ", "box"],
+        "candidates": [10, 20, 0, 5, 5, 8], "positives": [5, 5, 0, 1, 2, 4],
+        **{f"status_{s}": v for s, v in statuses.items()}})
+    per_cat, hist = data_summary(objects)
+    expected = pd.DataFrame({"split": ["test", "train", "train", "train"],
+                             "category": ["box", "(no category)", "box", "cup"],
+                             "objects": [1, 2, 2, 1], "candidates": [8, 10, 30, 0], "positives": [4, 3, 10, 0],
+                             "positive_rate": [0.5, 0.3, 1 / 3, 0.0]})
+    pd.testing.assert_frame_equal(per_cat, expected, check_dtype=False)
+    assert list(hist.columns) == ["success", "collide_ground", "collide_object", "untouched", "fallen", "timeout"]
+    assert list(hist.index) == ["test", "train"]
+    assert hist.loc["train"].tolist() == [13, 1, 15, 6, 3, 2] and hist.loc["test"].tolist() == [4, 0, 1, 2, 1, 0]
+
+
+def test_pretraining_shapes_are_even_surface_samples_of_the_training_objects(tmp_path, stand_in):
+    """DeCo's unlabelled shapes: PRETRAIN_POINTS points on the surface of each training
+    object (never a test or shift object), then pybullet_data shapes; spread evenly
+    (points of a shape at least sqrt(area / 3 count) apart, repeats only to pad); the
+    file holds what is returned; the same seed gives the same shapes, another seed others."""
+    root = tmp_path / "benchmark"
+    prep.prepare_benchmark(root, _store_params(tmp_path), seed=3, progress=False)
+    data = GPNetData(root)
+    shapes = write_pretraining_shapes(tmp_path / "pre.npz", root, n_extra=1, seed=3)
+    assert list(shapes["sources"]) == [f"train:{s}" for s in data.train_shapes] + ["pybullet_data:0"]
+    assert shapes["points"].shape == (3, PRETRAIN_POINTS, 3) and shapes["points"].dtype == np.float32
+    with np.load(tmp_path / "pre.npz") as saved:
+        assert sorted(saved.files) == ["points", "sources"]
+        np.testing.assert_array_equal(saved["points"], shapes["points"])
+        np.testing.assert_array_equal(saved["sources"], shapes["sources"])
+    for name, cloud in zip(data.train_shapes, shapes["points"]):
+        mesh = trimesh.load(root / "objects" / f"{name}.obj", process=False, force="mesh")
+        _, distance, _ = trimesh.proximity.closest_point(mesh, cloud.astype(np.float64))
+        assert distance.max() < 1e-6, name                               # on the object's surface
+        unique = np.unique(cloud, axis=0).astype(np.float64)
+        nearest = cKDTree(unique).query(unique, k=2)[0][:, 1]
+        assert nearest.min() >= np.sqrt(mesh.area / (3 * PRETRAIN_POINTS)) * 0.999, name    # evenly spread
+        assert len(unique) > PRETRAIN_POINTS / 4, name
+    again = write_pretraining_shapes(tmp_path / "again.npz", root, n_extra=1, seed=3)
+    np.testing.assert_array_equal(again["points"], shapes["points"])
+    other = write_pretraining_shapes(tmp_path / "other.npz", root, n_extra=1, seed=4)
+    assert all(not np.array_equal(a, b) for a, b in zip(other["points"], shapes["points"]))

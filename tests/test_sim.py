@@ -274,3 +274,80 @@ def test_decomposed_cup_rim_is_graspable_but_not_its_hull():
     with World(spec) as world:                       # the compound has a hull per part
         assert len(__import__("pybullet").getCollisionShapeData(world.object, -1,
                    physicsClientId=world.client)) == 25
+
+
+def test_validated_grasps_are_float_arrays_with_unit_quaternions():
+    """validate_grasps (every simulation's input check): centres and quaternions as float64
+    arrays, each quaternion within 1e-3 of unit length scaled to unit length, a farther
+    one refused; widths, when given, one finite number per grasp."""
+    from l2g.sim.protocol import validate_grasps
+    centers, quats = validate_grasps([[0, 0, 1], [1, 2, 3]], [[1, 0, 0, 0], [0, 0, 0, 1.0009]], widths=[0.02, 0.03])
+    assert centers.dtype == quats.dtype == np.float64
+    np.testing.assert_array_equal(centers, [[0, 0, 1], [1, 2, 3]])
+    np.testing.assert_allclose(quats, [[1, 0, 0, 0], [0, 0, 0, 1]], atol=1e-15)
+    with pytest.raises(ValueError, match="quaternion 1 is not unit length"):
+        validate_grasps(np.zeros((2, 3)), [[1, 0, 0, 0], [0, 0, 0, 1.0011]])
+    with pytest.raises(ValueError, match="widths must have shape"):
+        validate_grasps(np.zeros((2, 3)), np.tile([1.0, 0, 0, 0], (2, 1)), widths=[0.02])
+    with pytest.raises(ValueError, match="widths contain NaN"):
+        validate_grasps(np.zeros((2, 3)), np.tile([1.0, 0, 0, 0], (2, 1)), widths=[0.02, np.inf])
+    with pytest.raises(ValueError, match="quaternions contain NaN"):
+        validate_grasps(np.zeros((1, 3)), [[np.nan, 0, 0, 1]])
+
+
+def test_the_offset_is_a_number_of_metres_from_0_to_5_cm():
+    from l2g.sim.protocol import MAX_OFFSET, check_offset
+    assert check_offset(0) == 0.0 and check_offset(MAX_OFFSET) == MAX_OFFSET == 0.05
+    assert check_offset("0.015") == 0.015 and isinstance(check_offset(np.float32(0.01)), float)
+    for bad in (None, "15 mm", np.nan, np.inf, -1e-9, 0.0500001):
+        with pytest.raises(ValueError, match="offset must be"):
+            check_offset(bad)
+
+
+def test_settling_steps_until_one_step_moves_less_than_the_tolerance_and_gives_up_in_time():
+    """The reference mode's wait (_run_until_settled): it steps the world until the value
+    read moves less than SETTLE_TOL in one step, True then; False after max_steps steps
+    (the grasp is then a TIMEOUT)."""
+    from l2g.sim.protocol import SETTLE_TOL, _run_until_settled
+
+    class Stepped:
+        steps = 0
+
+        def step(self):
+            self.steps += 1
+
+    world = Stepped()
+    moves = [0.0, 0.01, 0.015, 0.0175, 0.0175 + 0.5 * SETTLE_TOL]        # read() after 0, 1, 2, 3, 4 steps
+    assert _run_until_settled(world, lambda: np.array([0.0, moves[world.steps]]), max_steps=10)
+    assert world.steps == 4
+    world = Stepped()
+    assert not _run_until_settled(world, lambda: np.array([0.01 * world.steps, 0.0]), max_steps=7)
+    assert world.steps == 7
+
+
+def test_the_lift_direction_is_world_up_in_the_gripper_frame():
+    from scipy.spatial.transform import Rotation
+
+    from l2g.sim.protocol import _lift_direction
+    rot = Rotation.from_euler("xyz", [0.3, -1.1, 2.0])
+    np.testing.assert_allclose(_lift_direction(rot.as_quat()), rot.inv().apply([0, 0, 1]), atol=1e-12)
+    np.testing.assert_allclose(_lift_direction([0, 0, 0, 1]), [0, 0, 1])
+
+
+def test_a_batch_reports_each_grasp_done_and_leaves_a_world_it_was_given_open():
+    """run_batch: one status per grasp, in order, ``on_done(1)`` after each (progress bars);
+    a world passed in (fast mode) is reused and left open for the caller's next batch."""
+    from l2g.sim.protocol import FAST_SOLVER_ITERATIONS, run_batch
+    centers, quats, _ = _candidates()
+    centers, quats = protocol_pose(centers[:4], quats[:4]), quats[:4]
+    expected = simulate_grasps(CUBOID, centers, quats, offset=0.0)
+    spec = object_spec(CUBOID)
+    done = []
+    with World(spec, FAST_SOLVER_ITERATIONS) as world:
+        out = run_batch(spec, centers, quats, world=world, on_done=done.append)
+        np.testing.assert_array_equal(out, expected)
+        assert done == [1, 1, 1, 1] and out.dtype == np.int8
+        np.testing.assert_array_equal(run_batch(spec, centers[::-1], quats[::-1], world=world), expected[::-1])
+    assert run_batch(spec, centers[:1], quats[:1], mode="reference").tolist() == expected[:1].tolist()
+    with pytest.raises(ValueError, match="unknown simulation mode"):
+        run_batch(spec, centers, quats, mode="slow")
