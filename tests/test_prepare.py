@@ -376,23 +376,23 @@ def test_data_summary_counts_each_split_and_category_and_names_the_statuses():
     objects, candidates, positives and positive rate (0 for an object without candidates,
     not NaN), an object without a category under ``(no category)``; per split the
     candidates' simulator statuses, by name."""
-    statuses = {0: [5, 5, 0, 1, 2, 4], 1: [1, 0, 0, 0, 0, 0], 2: [2, 10, 0, 2, 1, 1], 3: [1, 3, 0, 1, 1, 2],
-                5: [1, 1, 0, 1, 0, 1], 6: [0, 1, 0, 0, 1, 0]}
+    statuses = {0: [5, 5, 0, 1, 2, 4, 1], 1: [1, 0, 0, 0, 0, 0, 0], 2: [2, 10, 0, 2, 1, 1, 0],
+                3: [1, 3, 0, 1, 1, 2, 0], 5: [1, 1, 0, 1, 0, 1, 0], 6: [0, 1, 0, 0, 1, 0, 0]}
     objects = pd.DataFrame({
-        "name": ["box_000", "box_001", "cup_000", "blob", "blank", "box_002"],
-        "split": ["train", "train", "train", "train", "train", "test"],
-        "category": ["box", "box", "cup", None, " ", "box"],
-        "candidates": [10, 20, 0, 5, 5, 8], "positives": [5, 5, 0, 1, 2, 4],
+        "name": ["box_000", "box_001", "cup_000", "blob", "blank", "box_002", "cup_001"],
+        "split": ["train", "train", "train", "train", "train", "test", "test"],
+        "category": ["box", "box", "cup", None, " ", "box", "cup"],
+        "candidates": [10, 20, 0, 5, 5, 8, 1], "positives": [5, 5, 0, 1, 2, 4, 1],
         **{f"status_{s}": v for s, v in statuses.items()}})
     per_cat, hist = data_summary(objects)
-    expected = pd.DataFrame({"split": ["test", "train", "train", "train"],
-                             "category": ["box", "(no category)", "box", "cup"],
-                             "objects": [1, 2, 2, 1], "candidates": [8, 10, 30, 0], "positives": [4, 3, 10, 0],
-                             "positive_rate": [0.5, 0.3, 1 / 3, 0.0]})
+    expected = pd.DataFrame({"split": ["test", "test", "train", "train", "train"],
+                             "category": ["box", "cup", "(no category)", "box", "cup"],
+                             "objects": [1, 1, 2, 2, 1], "candidates": [8, 1, 10, 30, 0], "positives": [4, 1, 3, 10, 0],
+                             "positive_rate": [0.5, 1.0, 0.3, 1 / 3, 0.0]})
     pd.testing.assert_frame_equal(per_cat, expected, check_dtype=False)
     assert list(hist.columns) == ["success", "collide_ground", "collide_object", "untouched", "fallen", "timeout"]
     assert list(hist.index) == ["test", "train"]
-    assert hist.loc["train"].tolist() == [13, 1, 15, 6, 3, 2] and hist.loc["test"].tolist() == [4, 0, 1, 2, 1, 0]
+    assert hist.loc["train"].tolist() == [13, 1, 15, 6, 3, 2] and hist.loc["test"].tolist() == [5, 0, 1, 2, 1, 0]
 
 
 def test_pretraining_shapes_are_even_surface_samples_of_the_training_objects(tmp_path, stand_in):
@@ -422,3 +422,17 @@ def test_pretraining_shapes_are_even_surface_samples_of_the_training_objects(tmp
     np.testing.assert_array_equal(again["points"], shapes["points"])
     other = write_pretraining_shapes(tmp_path / "other.npz", root, n_extra=1, seed=4)
     assert all(not np.array_equal(a, b) for a, b in zip(other["points"], shapes["points"]))
+
+
+def test_pretraining_shapes_repeat_points_only_to_pad(tmp_path, stand_in, monkeypatch):
+    """A shape whose even sample has PRETRAIN_POINTS points keeps each of them once; one
+    with fewer (rejection removed more) is padded with its own points."""
+    root = tmp_path / "benchmark"
+    prep.prepare_benchmark(root, _store_params(tmp_path), seed=3, progress=False)
+    full = np.random.default_rng(0).uniform(size=(PRETRAIN_POINTS, 3))
+    few = np.random.default_rng(1).uniform(size=(100, 3))
+    samples = iter([full, few])
+    monkeypatch.setattr(prep, "_even_surface_points", lambda mesh, count, seed: next(samples))
+    points = write_pretraining_shapes(tmp_path / "pre.npz", root, n_extra=0, seed=3)["points"]
+    np.testing.assert_array_equal(np.unique(points[0], axis=0), np.unique(full.astype(np.float32), axis=0))
+    np.testing.assert_array_equal(np.unique(points[1], axis=0), np.unique(few.astype(np.float32), axis=0))

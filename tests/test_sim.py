@@ -285,6 +285,8 @@ def test_validated_grasps_are_float_arrays_with_unit_quaternions():
     assert centers.dtype == quats.dtype == np.float64
     np.testing.assert_array_equal(centers, [[0, 0, 1], [1, 2, 3]])
     np.testing.assert_allclose(quats, [[1, 0, 0, 0], [0, 0, 0, 1]], atol=1e-15)
+    with pytest.raises(ValueError, match="centers must have shape"):
+        validate_grasps(np.zeros((2, 2)), np.tile([1.0, 0, 0, 0], (2, 1)))
     with pytest.raises(ValueError, match="quaternion 1 is not unit length"):
         validate_grasps(np.zeros((2, 3)), [[1, 0, 0, 0], [0, 0, 0, 1.0011]])
     with pytest.raises(ValueError, match="widths must have shape"):
@@ -334,20 +336,35 @@ def test_the_lift_direction_is_world_up_in_the_gripper_frame():
     np.testing.assert_allclose(_lift_direction([0, 0, 0, 1]), [0, 0, 1])
 
 
-def test_a_batch_reports_each_grasp_done_and_leaves_a_world_it_was_given_open():
+def test_a_batch_reports_each_grasp_done_and_reuses_a_world_it_was_given():
     """run_batch: one status per grasp, in order, ``on_done(1)`` after each (progress bars);
-    a world passed in (fast mode) is reused and left open for the caller's next batch."""
-    from l2g.sim.protocol import FAST_SOLVER_ITERATIONS, run_batch
-    centers, quats, _ = _candidates()
-    centers, quats = protocol_pose(centers[:4], quats[:4]), quats[:4]
-    expected = simulate_grasps(CUBOID, centers, quats, offset=0.0)
+    a world passed in (fast mode) is the one the grasps run in, left open for the caller's
+    next batch; without one, each mode simulates in a world of its own."""
+    import pybullet as pb
+
+    from l2g.sim.protocol import FAST_SOLVER_ITERATIONS, grasp_fast, run_batch
+    names = ["top_down_narrow_side", "in_the_air_beside", "finger_inside_body", "tilted_side_grasp"]
+    grasps = [_grasp(*CASES[n][2:5]) for n in names]
+    centers = np.concatenate([protocol_pose(c, q) for c, q in grasps])
+    quats = np.concatenate([q for _, q in grasps])
+    expected = [CASES[n][5] for n in names]           # SUCCESS, UNTOUCHED, COLLIDE_OBJECT, SUCCESS
     spec = object_spec(CUBOID)
     done = []
     with World(spec, FAST_SOLVER_ITERATIONS) as world:
+        def gripper():
+            return pb.getBasePositionAndOrientation(world.gripper.body, physicsClientId=world.client)[0]
+        before = gripper()
         out = run_batch(spec, centers, quats, world=world, on_done=done.append)
-        np.testing.assert_array_equal(out, expected)
-        assert done == [1, 1, 1, 1] and out.dtype == np.int8
-        np.testing.assert_array_equal(run_batch(spec, centers[::-1], quats[::-1], world=world), expected[::-1])
-    assert run_batch(spec, centers[:1], quats[:1], mode="reference").tolist() == expected[:1].tolist()
+        assert out.tolist() == expected and out.dtype == np.int8 and done == [1, 1, 1, 1]
+        assert np.linalg.norm(np.subtract(gripper(), before)) > 0.01        # the grasps ran in this world
+        assert run_batch(spec, centers[::-1], quats[::-1], world=world).tolist() == expected[::-1]
+    assert run_batch(spec, centers, quats).tolist() == expected
+    assert run_batch(spec, centers[:2], quats[:2], mode="reference").tolist() == expected[:2]
+    # each grasp as grasp_fast simulates it alone, its quaternion taken as w, x, y, z
+    mix, mix_quats, _ = _candidates()
+    mix = protocol_pose(mix, mix_quats)
+    with World(spec, FAST_SOLVER_ITERATIONS) as world:
+        alone = [grasp_fast(world, c, q[[1, 2, 3, 0]]) for c, q in zip(mix, mix_quats)]
+    assert run_batch(spec, mix, mix_quats).tolist() == alone
     with pytest.raises(ValueError, match="unknown simulation mode"):
         run_batch(spec, centers, quats, mode="slow")
