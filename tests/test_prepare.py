@@ -357,7 +357,10 @@ def test_an_objects_job_writes_its_annotation_and_views_and_summarises_them():
     assert sum(row[f"status_{s}"] for s in (0, 1, 2, 3, 5, 6)) == row["candidates"]
     assert prep._object_job(dict(job)) == result                     # pure: the same job, the same bytes
     other = prep._object_job({**job, "index": 1})                      # each object draws from its own seed
-    assert other["files"]["annotations/candidate/block_c.npy"] != files["annotations/candidate/block_c.npy"]
+    for name in ("annotations/candidate/block_c.npy", "images/block/CameraInfo.npy"):   # grasps and views
+        assert other["files"][name] != files[name], name
+    heavy = prep._object_job({**job, "mass": 5.0})["row"]               # the job's mass is simulated
+    assert heavy["positives"] < row["positives"]
 
 
 def test_an_object_without_given_parts_ships_its_decomposition():
