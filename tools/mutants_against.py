@@ -1,9 +1,9 @@
 """Run some tests against every mutant whose name matches a pattern: what
 ``MUTANT_UNDER_TEST=<name> python -m pytest ...`` does for each, forked from one process
 that has imported everything once (a mutant then costs its tests, not Python's start).
-Needs the mutants of a `mutmut run` or of scripts/count_mutants.py.  From the repository root:
+Needs the mutants of a `mutmut run` or of tools/count_mutants.py.  From the repository root:
 
-    python scripts/mutants_against.py 'l2g.data.prepare.x_data_summary*' -- tests/test_prepare.py -k data_summary
+    python tools/mutants_against.py 'l2g.data.prepare.x_data_summary*' -- tests/test_prepare.py -k data_summary
 
 Prints each mutant's verdict (killed: a test failed) and the survivors' numbers.  The
 tests are those of mutants/tests/ (mutmut copies tests/ there when it runs).

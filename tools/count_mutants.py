@@ -3,7 +3,7 @@
 Generates them the way mutmut 3.8.1 does (into mutants/, git-ignored) and reads the
 per-file lists it writes there.  Run from the repository root:
 
-    python scripts/count_mutants.py        # per module; -v: per function too
+    python tools/count_mutants.py        # per module; -v: per function too
 
 mutmut regenerates only the files whose source changed: after a change to
 [tool.mutmut] (do_not_mutate_patterns, ...) remove mutants/ first.
