@@ -30,7 +30,7 @@ import torch
 
 # --------------------------------------------------------------------------- anchors
 def make_anchors(points, grid_size: int = 10, grid_pitch: float = 0.022,
-                 max_anchors: int = 400, box_points=None) -> torch.Tensor:  # pragma: no mutate block
+                 max_anchors: int = 400, box_points=None) -> torch.Tensor:
     """Grid anchors (A, 3) in metres, cropped to the bounding box of ``box_points``.
 
     ``box_points`` defaults to ``points``; when more than ``max_anchors`` anchors lie in
@@ -67,7 +67,7 @@ def training_anchors(points: np.ndarray, box_points: np.ndarray, grid_size: int,
                                                                replace=False))]])
 
 
-def _grid(grid_size: int, grid_pitch: float) -> torch.Tensor:  # pragma: no mutate block
+def _grid(grid_size: int, grid_pitch: float) -> torch.Tensor:
     """All (grid_size^3, 3) cell centres over [-s/2, s/2]^2 x [0, s], s = size * pitch."""
     half = grid_size * grid_pitch / 2
     axis = (torch.arange(grid_size, dtype=torch.float64) + 0.5) * grid_pitch
@@ -75,7 +75,7 @@ def _grid(grid_size: int, grid_pitch: float) -> torch.Tensor:  # pragma: no muta
     return torch.stack([gx, gy, gz], -1).reshape(-1, 3).to(torch.float32)
 
 
-def _in_box(grid: torch.Tensor, box: torch.Tensor, grid_pitch: float) -> torch.Tensor:  # pragma: no mutate block
+def _in_box(grid: torch.Tensor, box: torch.Tensor, grid_pitch: float) -> torch.Tensor:
     """Cells inside the axis-aligned box of ``box``; a thin axis is widened by one pitch."""
     lo, hi = box.min(0).values, box.max(0).values
     small = (hi - lo) < grid_pitch
@@ -85,7 +85,7 @@ def _in_box(grid: torch.Tensor, box: torch.Tensor, grid_pitch: float) -> torch.T
 
 
 def _chunked_min_dist(queries: torch.Tensor, points: torch.Tensor, chunk: int = 2048
-                      ) -> torch.Tensor:  # pragma: no mutate block
+                      ) -> torch.Tensor:
     """(Q,) distance of each query to its nearest point."""
     out = [torch.cdist(queries, points[s:s + chunk],
                        compute_mode="donot_use_mm_for_euclid_dist").min(1).values
@@ -95,7 +95,7 @@ def _chunked_min_dist(queries: torch.Tensor, points: torch.Tensor, chunk: int = 
 
 # --------------------------------------------------------------------------- proposals
 def make_proposals(points, anchors, gate: float = 0.075, chunk: int = 4096
-                   ) -> tuple[torch.Tensor, torch.Tensor]:  # pragma: no mutate block
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
     """All (contact, anchor) pairs closer than ``gate``: (contact index (P,), anchor index (P,)).
 
     Ordered by contact, then anchor.
