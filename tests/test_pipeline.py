@@ -151,7 +151,47 @@ def test_a_page_links_the_figure_it_shows_and_embeds_the_others(benchmark_report
     assert (page.parent / "../figures/red figure.png").read_bytes() == _png(RED)   # resolves from the page
     assert base64.b64encode(_png(RED)).decode() not in page.read_text()             # no base64 copy left
     assert green.startswith("data:image/png;base64,")                                 # on no file: embedded
-    assert base64.b64decode(green.split(",", 1)[1]) == _png(GREEN)
+    assert np.array_equal(_pixels(base64.b64decode(green.split(",", 1)[1])), _pixels(_png(GREEN)))
+
+
+def _pixels(png: bytes) -> np.ndarray:
+    from PIL import Image
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
+
+
+def _plot_png() -> bytes:
+    """A training page's kind of figure: antialiased curves on white, PNG as notebooks show it."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6))
+    x = np.linspace(0, 10, 300)
+    for i, ax in enumerate(axes.flat):
+        ax.plot(x, np.exp(-x / (i + 1)), label="training")
+        ax.plot(x, np.exp(-x / (i + 1)) + 0.05 * np.sin(5 * x), marker="o", ms=3, label="validation")
+        ax.set_title(f"loss {i}")
+        ax.legend()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def test_an_embedded_plot_is_kept_in_a_third_of_the_bytes_and_looks_the_same(benchmark_reports):
+    from PIL import Image
+    plot = _plot_png()
+    page = render_page(_figure_notebook(plot), benchmark_reports / "notebooks" / "stage.html")
+    (src,) = _imgs(page)
+    kept = base64.b64decode(src.split(",", 1)[1])
+    assert Image.open(io.BytesIO(kept)).mode == "P" and len(kept) < len(plot) / 2, (len(kept), len(plot))
+    diff = np.abs(_pixels(kept) - _pixels(plot))
+    assert diff.shape[:2] == (600, 1200) and diff.mean() < 1.0 and np.percentile(diff, 99.9) <= 24
+    # Transparency (which a palette would lose) and what is not a PNG stay as they are.
+    from l2g.pipeline import palette_png
+    see_through = io.BytesIO()
+    Image.new("RGBA", (50, 50), (255, 0, 0, 100)).save(see_through, format="PNG")
+    assert palette_png(see_through.getvalue()) == see_through.getvalue()
+    assert palette_png(b"not an image") == b"not an image"
 
 
 def test_the_pages_of_a_folder_share_one_stylesheet(benchmark_reports):

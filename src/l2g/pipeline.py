@@ -7,7 +7,9 @@ The executed notebook and its HTML go to ``<DIR>/<name>.{ipynb,html}`` (dvc.yaml
 ``<DIR>/style.css``, and an output image that is byte for byte a file the stage wrote under
 ``<DIR>/..`` (``reports/<benchmark>/``, e.g. ``figures/*.png``) links that file instead of
 holding a base64 copy: :func:`share_assets`, which :func:`relink` applies to a page
-already rendered.
+already rendered.  An image that stays embedded is stored as a 256-colour palette PNG
+where that is smaller (:func:`palette_png`): a page shows its plots, the figure files
+keep their full colours.
 A failing cell fails the command (exit code 1) after the partial notebook is saved.
 
 In the terminal a stage shows what its notebook prints, its progress bars (as text)
@@ -22,6 +24,7 @@ import argparse
 import base64
 import binascii
 import hashlib
+import io
 import os
 import re
 import shutil
@@ -151,6 +154,28 @@ def _same_file(data: bytes, candidates: list[Path], root: Path) -> Path | None:
     return None
 
 
+def palette_png(data: bytes) -> bytes:
+    """The opaque PNG ``data`` as a 256-colour palette PNG, where that is smaller, else
+    ``data``.  A matplotlib plot drawn so (antialiased lines, a few colours) looks the same
+    at a third of the bytes (a training page's curves: 174 to 64 kB); an image with
+    transparency, or one that is not a PNG, is left as it is."""
+    from PIL import Image
+    try:
+        image = Image.open(io.BytesIO(data))
+        image.load()
+    except Exception:           # not an image PIL reads: leave it to the browser
+        return data
+    if image.format != "PNG" or image.mode == "P":
+        return data
+    if "A" in image.getbands() and image.getchannel("A").getextrema()[0] < 255:
+        return data
+    palette = image.convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT,
+                                            dither=Image.Dither.NONE)
+    out = io.BytesIO()
+    palette.save(out, format="PNG", optimize=True)
+    return out.getvalue() if out.tell() < len(data) else data
+
+
 def _stylesheet(folder: Path, css: str) -> str:
     """Puts ``css`` in the folder's shared stylesheet and returns its name: STYLESHEET,
     unless that file holds another stylesheet (a page rendered by another nbconvert), then a
@@ -172,7 +197,7 @@ def share_assets(html: str, page: str | Path, root: str | Path | None = None,
     (default: the folder above the page's, reports/<benchmark>/) becomes a relative link to
     that file; with ``since`` (a time.time()) only files modified since then count, those
     the stage wrote, so a page never shows another stage's later file.  Other images stay
-    embedded.
+    embedded, PNGs as :func:`palette_png` gives them.
 
     nbconvert offers neither: its lab template inlines every stylesheet (``include_css``),
     ``HTMLExporter.embed_images`` concerns markdown images only, and an output links its
@@ -203,6 +228,10 @@ def share_assets(html: str, page: str | Path, root: str | Path | None = None,
         same = _same_file(data, files.get(len(data), []), root)
         if same is not None:
             img["src"] = urllib.parse.quote(Path(os.path.relpath(same, page.parent)).as_posix())
+        elif img["src"].startswith("data:image/png;"):
+            smaller = palette_png(data)
+            if smaller is not data:
+                img["src"] = "data:image/png;base64," + base64.b64encode(smaller).decode()
     if styles:
         # A parse keeps one of the blank lines that follow a void element (the <link>): the
         # page parsed once more is what a later parse gives, so relink() then changes nothing.
