@@ -1,11 +1,13 @@
 """The README is a reader's page: the answer first, numbers that match the committed
-reports, links to the works it reproduces, nothing outside the repository."""
+reports, links to the works it reproduces, nothing outside the repository; the tables of
+docs/findings.md that copy a committed report are generated from it."""
 import json
 import re
 import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
@@ -14,6 +16,9 @@ from l2g import readme
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+FINDINGS = ROOT / "docs" / "findings.md"
+#: The files of each benchmark's committed report that `python -m l2g.readme` reads.
+REPORT_FILES = ("table_5_*.csv", "claims.csv", "tables.md", "eval/*_test.csv", "eval/timing.csv")
 
 
 def test_the_answer_block_matches_the_committed_reports():
@@ -41,15 +46,19 @@ def test_a_changed_report_makes_the_check_fail(tmp_path):
 
 
 def _copy_of_the_reports(tmp_path) -> tuple[Path, Path]:
-    """README.md and each committed benchmark's Table 5.1 and claims under tmp_path,
-    brought up to date by `python -m l2g.readme`: (readme, reports)."""
+    """README.md, docs/findings.md and each committed benchmark's files that
+    `python -m l2g.readme` reads (:data:`REPORT_FILES`) under tmp_path, brought up to date
+    by it: (readme, reports)."""
     reports = tmp_path / "reports"
     for name in readme.benchmarks(ROOT / "reports"):
-        (reports / name).mkdir(parents=True)
-        for f in ("table_5_1.csv", "claims.csv"):
-            (reports / name / f).write_text((ROOT / "reports" / name / f).read_text())
+        for pattern in REPORT_FILES:
+            for f in (ROOT / "reports" / name).glob(pattern):
+                (reports / name / f.parent.relative_to(ROOT / "reports" / name)).mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(f, reports / name / f.relative_to(ROOT / "reports" / name))
     copy = tmp_path / "README.md"
     copy.write_text(README.read_text())
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "findings.md").write_text(FINDINGS.read_text())
     assert readme.main(["--readme", str(copy), "--reports", str(reports)]) == 0
     return copy, reports
 
@@ -220,3 +229,114 @@ def test_the_answer_shows_the_claims_mean_each_seed_and_the_empty_share(tmp_path
     cells = f"{100 * mean:.1f} [{100 * seed0:.1f} / {100 * seed1:.1f}]"
     assert f"| L2G-DeCo, simulation success, 10 % | {cells} |" in section
     assert f"| L2G-DeCo, test views without a grasp (%) | {100 / 12:.1f} [0.0 / {100 / 6:.1f}] |" in section
+
+
+def test_the_findings_tables_match_the_committed_reports(capsys):
+    """`python -m l2g.readme --check` on the repository passes with docs/findings.md's
+    generated tables (found beside the README by default), each of them present once."""
+    assert readme.main(["--check", "--readme", str(README), "--reports", str(ROOT / "reports")]) == 0, \
+        capsys.readouterr().err
+    text = FINDINGS.read_text()
+    for name in readme.FINDINGS_TABLES:
+        begin, end = readme.table_markers(name)
+        assert text.count(begin) == text.count(end) == 1, name
+
+
+def test_the_findings_table_5_1_is_the_committed_reports():
+    """GPNet's Table 5.1 in findings: each run's row holds the report's own cells (Table
+    5.1's runs, Table 5.4's variant), ours and then the thesis' in parentheses."""
+    block = _block(FINDINGS.read_text(), "gpnet-table-5.1")
+    t = pd.concat([pd.read_csv(ROOT / "reports" / "gpnet" / f) for f in ("table_5_1.csv", "table_5_4.csv")])
+    for run, g in t.groupby("run"):
+        row = next(line for line in block.splitlines() if line.startswith(f"| {run} |"))
+        for metric, m in g.groupby("metric"):
+            ours, thesis = (" / ".join(f"{100 * v:.1f}" for v in m.loc[m["source"] == source, readme.TOPS].iloc[0])
+                            for source in ("ours", "thesis"))
+            assert f" {ours} ({thesis}) |" in row, (run, metric)
+
+
+def _block(text: str, name: str) -> str:
+    """What findings.md holds between table ``name``'s markers."""
+    begin, end = readme.table_markers(name)
+    return text.split(begin, 1)[1].split(end, 1)[0]
+
+
+def _prose(text: str) -> str:
+    """findings.md without its generated tables."""
+    return re.sub(r"<!-- table (\S+):.*?<!-- /table \1 -->", "", text, flags=re.S)
+
+
+def _set(csv: Path, where: dict, column, value) -> None:
+    """A report file with ``column`` set to ``value`` on the rows that match ``where``."""
+    t = pd.read_csv(csv)
+    hit = np.logical_and.reduce([t[k] == v for k, v in where.items()])
+    assert hit.any(), where
+    t.loc[hit, column] = value
+    t.to_csv(csv, index=False)
+
+
+@pytest.mark.parametrize("source, where, column, value, tables, shown", [
+    ("gpnet/table_5_4.csv", {"run_id": "l2g_deco_variant", "metric": "simulation_success", "source": "ours"},
+     "top10", 0.123, ["gpnet-table-5.1"], "| L2G-DeCo, classifier variant | 12.3 / "),
+    ("gpnet/eval/l2g_deco_seed1_test.csv", {"metric": "simulation_success"}, "top10", 1.0, ["gpnet-seeds"],
+     " | 100.0 / "),
+    ("gpnet/eval/gpnet_pointnet2_seed2_test.csv", {"metric": "simulation_success"}, "top100", np.nan,
+     ["gpnet-seeds"], "| 0 / 0 / 150 |"),
+    ("procedural/claims.csv", {"claim": "speed"}, ["estimate", "ci_low", "ci_high"], [5.0, 4.0, 6.0],
+     ["claims", "table-5.3"], "| does not hold, 5.0x [4.0, 6.0] |"),
+    ("gpnet/eval/timing.csv", {"method": "GPNet"}, "proposals_mean", 12345, ["table-5.3"], "| 12,345 |"),
+    ("procedural/table_5_1.csv", {"run_id": "gpnet_deco", "metric": "simulation_success", "source": "ours"},
+     "top10", 0.5, ["procedural-table-5.1"], "| GPNet-DeCo | 50.0 / "),
+])
+def test_a_changed_report_stales_its_findings_table_and_a_rewrite_shows_it(tmp_path, capsys, source, where, column,
+                                                                           value, tables, shown):
+    """One changed value in a copy of a committed report file: `--check` exits 1 naming
+    exactly the findings tables that show it, and writes nothing; `python -m l2g.readme`
+    rewrites those tables with the new value (the prose around them untouched), after
+    which the check passes."""
+    copy, reports = _copy_of_the_reports(tmp_path)
+    findings = tmp_path / "docs" / "findings.md"
+    before = findings.read_text()
+    assert shown not in _block(before, tables[0])
+    _set(reports / source, where, column, value)
+    check = ["--check", "--readme", str(copy), "--reports", str(reports)]
+    capsys.readouterr()
+    assert readme.main(check) == 1
+    err = capsys.readouterr().err
+    assert set(re.findall(rf"{re.escape(str(findings))}'s table (\S+?)[; ]", err)) == set(tables), err
+    assert findings.read_text() == before                                  # --check writes nothing
+    assert readme.main(check[1:]) == 0
+    after = findings.read_text()
+    assert shown in _block(after, tables[0]) and _prose(after) == _prose(before)
+    assert [n for n in readme.FINDINGS_TABLES if _block(after, n) != _block(before, n)] == tables
+    assert readme.main(check) == 0
+
+
+@pytest.mark.parametrize("damage, says", [
+    (lambda text, begin, end: text.replace(end, "", 1), "table claims: marker {end!r} missing"),
+    (lambda text, begin, end: text.replace(begin, "", 1), "table claims: marker {begin!r} missing"),
+    (lambda text, begin, end: text.replace(end, f"{end}\n\n{end}"), "table claims: marker {end!r} found 2 times"),
+    (lambda text, begin, end: text + f"\n{begin}\n", "table claims: marker {begin!r} found 2 times"),
+    (lambda text, begin, end: text.replace(begin, "@@").replace(end, begin).replace("@@", end),
+     "table claims: marker {end!r} before {begin!r}"),
+    (lambda text, begin, end: text.replace("table claims", "table claim"), "unknown table claim "),
+])
+def test_a_findings_table_without_its_markers_is_a_one_line_error(tmp_path, capsys, damage, says):
+    """A generated table whose opening or closing marker is missing, repeated or out of
+    order, or a marker of no known table: `python -m l2g.readme` (with or without
+    `--check`) exits 2 with one line naming the file and the table, and writes nothing."""
+    copy, reports = _copy_of_the_reports(tmp_path)
+    findings = tmp_path / "docs" / "findings.md"
+    begin, end = readme.table_markers("claims")
+    damaged = damage(findings.read_text(), begin, end)
+    findings.write_text(damaged)
+    (reports / "gpnet" / "eval" / "timing.csv").write_text(
+        (reports / "gpnet" / "eval" / "timing.csv").read_text().replace("32405", "12345"))   # a stale table too
+    readme_text, index_text = copy.read_text(), (reports / "tables.md").read_text()
+    for args in (["--check"], []):
+        capsys.readouterr()
+        assert readme.main([*args, "--readme", str(copy), "--reports", str(reports)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and str(findings) in err and says.format(begin=begin, end=end) in err, err
+        assert findings.read_text() == damaged and copy.read_text() == readme_text
+        assert (reports / "tables.md").read_text() == index_text
