@@ -27,6 +27,8 @@ from l2g import atomic
 from l2g import claims as C
 from l2g import metrics as M
 from l2g.report import TOPS, markdown_table, pct, verdicts_markdown
+from l2g.report.runs import evaluated_runs, read_seeds
+from l2g.study import Study
 
 BEGIN = "<!-- answer: generated from reports/ by `python -m l2g.readme`; edit reports, not this -->"
 END = "<!-- /answer -->"
@@ -196,13 +198,13 @@ def seeds_table(bench: Path) -> str:
     """Each run's simulation success at top 10 / 100 % per seed (:func:`l2g.metrics.seed_summaries`
     of ``eval/<run>_seed<k>_test.csv``) and each seed's test views without a grasp."""
     t, ids = _results(bench)
+    study = Study(benchmark=bench.name, root=bench.parent.parent)     # bench is <root>/reports/<name>
+    evaluated = evaluated_runs(study, "test")
     per_seed, empty = {}, {}
     for run_id in ids:
-        files = {int(m.group(1)): f for f in sorted((bench / "eval").glob(f"{run_id}_seed*_test.csv"))
-                 if (m := re.fullmatch(rf"{re.escape(run_id)}_seed(\d+)_test\.csv", f.name))}
-        if not files:
-            raise ValueError(f"{bench / 'eval'}: no {run_id}_seed<k>_test.csv")
-        views = pd.concat([pd.read_csv(f).assign(seed=s) for s, f in files.items()], ignore_index=True)
+        if run_id not in evaluated:
+            raise ValueError(f"{study.eval_dir}: no {run_id}_seed<k>_test.csv")
+        views = read_seeds(study, run_id, evaluated[run_id], "test")
         per_seed[run_id] = M.seed_summaries(views).xs("simulation_success", level="metric")
         empty[run_id] = M.empty_views(views).groupby(level="seed").sum()
     seeds = sorted({s for v in per_seed.values() for s in v.index})
