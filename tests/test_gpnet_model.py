@@ -10,6 +10,7 @@ from l2g.data.views import visible_grasps
 from l2g.models.gpnet import (GPNet, grasp_nms, load_checkpoint, make_anchors,
                               make_proposals, proposal_labels, save_checkpoint)
 from l2g.models.gpnet import inference, losses, targets
+from l2g.models.gpnet.proposals import training_anchors
 
 SMALL = dict(encoder="pointnet", local_k=16, max_proposals_train=256, cls_grasps=64,
              chunk_size=512, head_width=0.25)
@@ -95,6 +96,154 @@ def test_proposals_are_all_pairs_within_gate():
     got = set(zip(ci.tolist(), ai.tolist()))
     assert len(got) == len(ci) and got == expected
     assert (np.linalg.norm(pts[ci] - anchors[ai], axis=-1) < 0.075 + 1e-6).all()
+
+
+def test_the_default_anchor_cap_is_gpnet_s_400_and_the_box_may_differ_from_the_cloud():
+    """Anchors lie in the box of ``box_points`` when it is given (the training views' box of
+    cloud and contacts), and at most 400 are kept by default, the nearest to the cloud."""
+    full = np.array([[-0.11, -0.11, 0.0], [0.11, 0.11, 0.22]])
+    assert len(make_anchors(full, max_anchors=10 ** 6)) == 1000
+    assert len(make_anchors(full)) == 400
+    pts = np.array([[0.0, 0.0, 0.011], [0.02, 0.02, 0.03]])
+    box = np.array([[-0.05, -0.05, 0.0], [0.05, 0.05, 0.1]])
+    a = make_anchors(pts, box_points=box).numpy()
+    assert len(a) == 4 * 4 * 5 and a.dtype == np.float32   # cells +-0.011, +-0.033; z 0.011 to 0.099
+    assert (a.min(0) > box[0]).all() and (a.max(0) < box[1]).all()
+    assert len(make_anchors(pts)) == 3 * 3 * 2                    # its own box, each axis widened
+
+
+def test_an_empty_cloud_or_box_has_no_anchors_and_one_point_has_the_cells_around_it():
+    box = np.array([[-0.05, -0.05, 0.0], [0.05, 0.05, 0.1]])
+    none = np.zeros((0, 3))
+    for pts, box_points in [(none, None), (none, box), (box, none)]:
+        a = make_anchors(pts, box_points=box_points)
+        assert a.shape == (0, 3) and a.dtype == torch.float32
+    # one point: every axis is thinner than a pitch, so widened by a pitch each side
+    one = make_anchors(np.array([[0.0, 0.0, 0.022]])).numpy()
+    assert np.allclose(np.unique(np.round(one, 6), axis=0),
+                       [[x, y, z] for x in (-0.011, 0.011) for y in (-0.011, 0.011)
+                        for z in (0.011, 0.033)])
+
+
+@pytest.mark.parametrize("shape", [(5, 2), (1, 5, 3), (5,)])
+@pytest.mark.parametrize("which", ["points", "box_points"])
+def test_anchors_refuse_points_that_are_not_n_by_3(shape, which):
+    good, bad = np.zeros((5, 3)), np.zeros(shape)
+    args = dict(points=bad, box_points=good) if which == "points" else dict(points=good, box_points=bad)
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        make_anchors(**args)
+
+
+def test_the_grid_is_its_cell_centres_rounded_once_to_float32():
+    from l2g.models.gpnet.proposals import _grid
+    grid = _grid(10, 0.022)
+    axis = (np.arange(10) + 0.5) * 0.022
+    exact = np.stack(np.meshgrid(axis - 0.11, axis - 0.11, axis, indexing="ij"), -1).reshape(-1, 3)
+    assert grid.dtype == torch.float32
+    assert np.array_equal(grid.numpy(), exact.astype(np.float32))
+
+
+def test_a_cell_on_the_box_edge_is_inside_and_an_axis_one_pitch_wide_is_not_widened():
+    """Cells of pitch 0.25 (exact in binary) over a 4 x 4 x 4 grid: centres -0.375, -0.125,
+    0.125, 0.375 in x and y, 0.125 ... 0.875 in z.  A box whose corners are cell centres keeps
+    those cells, in float64 input too; an extent of exactly one pitch is not "below a pitch"."""
+    box = np.array([[-0.125, -0.125, 0.125], [0.125, 0.125, 0.375]])     # one pitch on each axis
+    a = make_anchors(box, grid_size=4, grid_pitch=0.25).numpy()
+    assert sorted(map(tuple, a.tolist())) == [(x, y, z) for x in (-0.125, 0.125)
+                                              for y in (-0.125, 0.125) for z in (0.125, 0.375)]
+    # the training anchors: those cells once, and the cells drawn outside are outside the box
+    rng = np.random.default_rng(0)
+    t = training_anchors(box, box, 4, 0.25, 400, 64 - 8, rng)
+    assert len(t) == 64 and len(np.unique(t, axis=0)) == 64 and t.dtype == np.float64
+    # the default grid, whose centres are not exact in binary: a box given in float64 (as a
+    # view's points are) with corners on cell centres keeps those cells, in the box or outside
+    box = np.array([[-0.011, -0.011, 0.011], [0.011, 0.011, 0.033]])
+    a = make_anchors(box).numpy()
+    assert np.allclose(np.unique(np.round(a, 6), axis=0),
+                       [[x, y, z] for x in (-0.011, 0.011) for y in (-0.011, 0.011)
+                        for z in (0.011, 0.033)])
+    t = training_anchors(box, box, 10, 0.022, 400, 1000 - 8, np.random.default_rng(0))
+    assert len(t) == 1000 and len(np.unique(t, axis=0)) == 1000
+
+
+def test_the_outside_cells_are_distinct_and_the_training_cap_is_the_one_given():
+    from l2g.models.gpnet.proposals import _grid
+    box = np.array([[-0.1, -0.1, 0.0], [0.1, 0.1, 0.2]])    # 8 x 8 x 9 cells inside, 424 outside
+    for seed in range(3):
+        t = training_anchors(box, box, 10, 0.022, 1000, 424, np.random.default_rng(seed))
+        assert len(t) == 1000 and len(np.unique(t, axis=0)) == 1000
+        assert np.array_equal(np.sort(t, axis=0), np.sort(_grid(10, 0.022).numpy(), axis=0))
+    capped = training_anchors(box, box, 10, 0.022, 20, 5, np.random.default_rng(0))
+    assert len(capped) == 20 + 5
+
+
+def test_the_anchor_cap_breaks_distance_ties_by_grid_order():
+    """A point at the grid's centre axis: the four cells around it in x, y are equally near.
+    A cap of 2 keeps the first two of them in grid order."""
+    pts = np.array([[0.0, 0.0, 0.011]])
+    box = np.array([[-0.1, -0.1, 0.0], [0.1, 0.1, 0.2]])
+    near = make_anchors(pts, box_points=box, max_anchors=4).numpy()
+    assert np.allclose(np.round(near, 6), [[-0.011, -0.011, 0.011], [-0.011, 0.011, 0.011],
+                                           [0.011, -0.011, 0.011], [0.011, 0.011, 0.011]])
+    for cap in (1, 2, 3):
+        assert np.array_equal(make_anchors(pts, box_points=box, max_anchors=cap).numpy(), near[:cap])
+
+
+def test_a_query_on_a_cloud_point_is_at_distance_zero():
+    """Exact distances (not the matrix-product form, whose rounding leaves ~1e-4 m on points
+    this close), on a cloud large enough for torch to choose that form by default."""
+    from l2g.models.gpnet.proposals import _chunked_min_dist
+    pts = torch.as_tensor(np.random.default_rng(3).uniform(-0.1, 0.1, (500, 3)), dtype=torch.float32)
+    assert (_chunked_min_dist(pts[::7] + 0, pts) == 0).all()
+
+
+def test_proposals_in_chunks_float64_anchors_and_the_default_gate():
+    """The pairs do not depend on the chunk size or on the anchors' float type, the gate is
+    GPNet's 0.075 m by default, and it is strict (exactly on it is no proposal)."""
+    rng = np.random.default_rng(4)
+    pts = rng.uniform([-0.04, -0.04, 0.0], [0.04, 0.04, 0.08], (100, 3))
+    anchors = make_anchors(pts).numpy()
+    whole = [x.numpy() for x in make_proposals(pts, anchors)]
+    assert np.array_equal(np.stack(whole), np.stack([x.numpy() for x in make_proposals(pts, anchors, gate=0.075)]))
+    assert not np.array_equal(np.stack(whole), np.stack([x.numpy() for x in make_proposals(pts, anchors, gate=0.1)]))
+    for chunk in (7, 64):
+        got = [x.numpy() for x in make_proposals(pts, anchors, chunk=chunk)]
+        assert all(np.array_equal(w, x) for w, x in zip(whole, got))
+    got = [x.numpy() for x in make_proposals(pts, anchors.astype(np.float64))]
+    assert all(np.array_equal(w, x) for w, x in zip(whole, got))
+    # strict: a point exactly 2**-4 m from an anchor, with that gate
+    ci, ai = make_proposals(np.array([[0.0625, 0, 0], [0.03125, 0, 0]]), np.zeros((1, 3)), gate=0.0625)
+    assert ci.tolist() == [1] and ai.tolist() == [0]
+
+
+def test_an_empty_cloud_has_no_proposals():
+    ci, ai = make_proposals(np.zeros((0, 3)), np.zeros((4, 3)))
+    assert ci.shape == ai.shape == (0,) and ci.dtype == ai.dtype == torch.long
+
+
+def test_pairs_within_a_radius_are_strict_chunked_and_empty_without_grasps():
+    from l2g.models.gpnet.proposals import _pairs_within
+    a = np.array([[0.0, 0, 0], [0.25, 0, 0], [0.5, 0, 0], [2.0, 0, 0]])
+    b = np.array([[0.0, 0, 0], [0.5, 0, 0]])
+    for chunk in (1, 3, 4096):
+        i, j, d = _pairs_within(a, b, 0.25, chunk=chunk)
+        assert list(zip(i.tolist(), j.tolist())) == [(0, 0), (2, 1)]   # 0.25 away is not within
+        assert np.array_equal(d, [0.0, 0.0])
+    i, j, d = _pairs_within(np.zeros((0, 3)), b, 0.25)
+    assert i.shape == j.shape == d.shape == (0,)
+    assert i.dtype == j.dtype == np.int64 and d.dtype == np.float64
+
+
+def test_labels_of_a_view_without_visible_grasps_and_of_a_single_anchor():
+    empty = proposal_labels(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, bool),
+                            np.zeros((3, 3)), 0.1)
+    for key in ("positive", "negative", "contacts", "keys", "pair_grasp", "pair_key"):
+        assert empty[key].shape == (0,) and empty[key].dtype.kind == "i", key
+    assert empty["positive_ok"].shape == (0,)
+    # one anchor: a proposal's key is its point's index
+    one = proposal_labels(np.array([3, 5]), np.array([[0.05, 0, 0], [1.0, 0, 0]]),
+                          np.array([True, False]), np.zeros((1, 3)), 0.1)
+    assert one["positive"].tolist() == [3] and one["negative"].tolist() == [5]
 
 
 def test_training_targets_follow_the_gpnet_scheme():
