@@ -336,6 +336,30 @@ def test_the_lift_direction_is_world_up_in_the_gripper_frame():
     np.testing.assert_allclose(_lift_direction([0, 0, 0, 1]), [0, 0, 1])
 
 
+def test_a_batch_hands_each_grasp_its_own_pose_with_the_quaternion_as_x_y_z_w(monkeypatch):
+    """run_batch takes quaternions as w, x, y, z and PyBullet wants x, y, z, w: each grasp gets
+    its own centre and its quaternion reordered, no component lost or repeated (quaternions with
+    four different components; the physics is stubbed)."""
+    from l2g.sim import protocol
+    seen = []
+    monkeypatch.setattr(protocol, "grasp_fast", lambda world, pos, q, precheck: seen.append((pos, q)) or 0)
+    monkeypatch.setattr(protocol, "grasp_reference", lambda spec, pos, q: seen.append((pos, q)) or 0)
+    monkeypatch.setattr(protocol, "World", lambda spec, iterations: _StubWorld())
+    quats = np.array([[0.9, 0.1, 0.2, 0.3], [0.1, -0.5, 0.7, 0.2]])
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    centers = np.array([[0.01, 0.02, 0.03], [-0.04, 0.05, 0.06]])
+    for mode in ("fast", "reference"):
+        seen.clear()
+        protocol.run_batch(None, centers, quats, mode=mode)
+        np.testing.assert_array_equal([p for p, _ in seen], centers)
+        np.testing.assert_array_equal([q for _, q in seen], quats[:, [1, 2, 3, 0]])
+
+
+class _StubWorld:
+    def close(self):
+        pass
+
+
 def test_a_batch_reports_each_grasp_done_and_reuses_a_world_it_was_given():
     """run_batch: one status per grasp, in order, ``on_done(1)`` after each (progress bars);
     a world passed in (fast mode) is the one the grasps run in, left open for the caller's
