@@ -48,6 +48,22 @@ def test_match_compares_the_protocol_poses_as_gpnets_evaluator():
     assert not M.match_matrix(pred_c, quat_about_y(12)[None], gt_c, quat_about_y(-12)[None])[0, 0]
 
 
+def test_identical_grasps_match_at_any_common_offset_and_no_grasps_give_an_empty_bool_matrix():
+    """Both sides move by the same ``offset`` (GPNet's 15 mm unless another is given): a grasp
+    matches itself at 5 cm too.  With no predictions or no ground truth the matrix is empty,
+    (P, G) and bool like any other."""
+    c, q = np.array([[0.01, 0.02, 0.03]]), quat_about_y(40)[None]
+    for offset in (0.0, 0.015, 0.05):
+        assert M.match_matrix(c, q, c, q, offset=offset)[0, 0]
+    # a prediction 5 cm back along its approach matches only when the evaluation moves it too
+    back = c - 0.05 * np.array([[np.sin(np.radians(40)), 0, np.cos(np.radians(40))]])
+    assert M.match_matrix(back, q, c, q, offset=0.0, pred_offset=0.05)[0, 0]
+    assert not M.match_matrix(back, q, c, q, offset=0.05)[0, 0]
+    for p, g in [(0, 3), (2, 0), (0, 0)]:
+        m = M.match_matrix(np.zeros((p, 3)), np.tile(IDENTITY, (p, 1)), np.zeros((g, 3)), np.tile(IDENTITY, (g, 1)))
+        assert m.shape == (p, g) and m.dtype == bool
+
+
 def test_view_metrics_hand_case():
     # Ten sorted predictions: the first three match ground truth 0, the fifth matches gt 1.
     gt_c = np.array([[0, 0, 0], [0.1, 0, 0], [0.2, 0, 0]])
@@ -124,6 +140,11 @@ def test_precision_coverage_thresholds():
     pc = M.precision_coverage(views, thresholds=[0.5, 0.8])
     assert pc["precision"].tolist() == [0.5, 1.0]
     assert pc["coverage"].tolist() == [1.0, 0.5]
+    # the curve's columns, as a plot selects them: a bool mask, and floats NaN off the curve
+    pc = M.precision_coverage(views, thresholds=[0.5, 0.8, 0.95])
+    assert pc["on_curve"].dtype == bool and pc["on_curve"].tolist() == [True, True, False]
+    assert pc["precision_max"].dtype == float
+    assert pc["precision_max"].tolist()[:2] == [0.5, 1.0] and np.isnan(pc["precision_max"].iloc[2])
 
 
 
