@@ -175,7 +175,7 @@ def test_outperforms_names_each_quantity_and_resamples_with_its_n_boot():
     a["k10"], b["k10"] = a["top10"], b["top10"]
     claim = C.outperforms("k", "A beats B", "every", ("A", a), {"B": b}, seed=1, columns=("top10", "k10"),
                           n_boot=300)
-    assert claim.text == "A beats B"
+    assert (claim.key, claim.text) == ("k", "A beats B")
     assert [q.label for q in claim.quantities] == [f"A - B, {m.replace('_', ' ')}, {c}" for m in METRICS
                                                    for c in ("top 10 %", "first 10")]
     first = claim.quantities[0]
@@ -337,6 +337,8 @@ def test_drop_uses_one_seed_draw_per_method_for_both_columns():
     one = C.drop_difference(flat, dropping, 0)
     two = C.drop_difference(shifted, dropping, 0)
     assert two == pytest.approx(one, rel=1e-9) and one[0] == pytest.approx(0.3)
+    # ... and for the second method (b) as for the first
+    assert C.drop_difference(dropping, shifted, 0) == pytest.approx(C.drop_difference(dropping, flat, 0), rel=1e-9)
     claim = C.more_stable(("L2G", shifted), {"GPNet": seeded(dropping, dropping)}, seed=0)
     assert claim.verdict == C.HOLDS
 
@@ -393,6 +395,10 @@ def test_the_claims_csv_keeps_every_field_and_the_claims_order(tmp_path):
                                              C.Quantity("q1", -0.1, -0.2, 0.05, thesis=-0.1)])
     table = C.claims_table([speed, most])
     assert table["side"].tolist() == ["above", "above", "undecided"]
+    # a reader of the CSV sees each claim's verdict and the thesis' beside every quantity
+    assert table["verdict"].tolist() == [speed.verdict, most.verdict, most.verdict]
+    assert table["thesis_verdict"].tolist() == [speed.thesis_verdict, most.thesis_verdict, most.thesis_verdict]
+    assert table["quantity"].tolist() == ["ratio", "q0", "q1"]
     table.to_csv(tmp_path / "claims.csv", index=False)
     back = C.claims_from_table(pd.read_csv(tmp_path / "claims.csv"))
     assert [c.key for c in back] == ["speed", "a_most"]                  # the table's order, not sorted

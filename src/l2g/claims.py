@@ -179,11 +179,6 @@ def _nanmean_last(v: np.ndarray) -> np.ndarray:
         return np.where(count > 0, np.where(ok, v, 0.0).sum(axis=-1) / np.maximum(count, 1), np.nan)
 
 
-def _means(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """Mean of each resample of one seed's per-object `values`, NaN left out (an all-NaN resample gives NaN)."""
-    return _nanmean_last(values[idx])
-
-
 def _seed_means(values: np.ndarray, objects: np.ndarray, seeds: np.ndarray) -> np.ndarray:
     """`values` (n_seeds, n_objects); per resample, the mean over the drawn `seeds` (n_boot, n_seeds)
     of each drawn seed's mean over the drawn `objects` (n_boot, n_objects), NaN left out.  The drawn
