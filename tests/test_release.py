@@ -122,7 +122,7 @@ def test_a_half_release_holds_the_float16_rounding_and_loads_as_float32(tmp_path
     assert any(key in p for p in release.check_release(tmp_path / "run.pt", tmp_path / "bad.pt"))
 
 
-def test_check_release_names_what_differs_and_the_command_line(tmp_path, capsys):
+def test_check_release_names_what_differs_and_the_command_line(tmp_path, capsys, monkeypatch):
     model, save = tiny("l2g")
     save(model, tmp_path / "run.pt", extra=trained_extra(model, seconds=1.0))
     assert release.main([str(tmp_path / "run.pt"), "--out", str(tmp_path / "rel")]) == 0
@@ -137,9 +137,20 @@ def test_check_release_names_what_differs_and_the_command_line(tmp_path, capsys)
     torch.save(payload, tmp_path / "bad.pt")
     problems = release.check_release(tmp_path / "run.pt", tmp_path / "bad.pt")
     assert any("1 of" in p and key in p for p in problems) and any("fingerprint" in p for p in problems)
+    capsys.readouterr()
     assert release.main(["--check", str(tmp_path / "run.pt"), str(tmp_path / "bad.pt")]) == 1
+    out = capsys.readouterr()
+    assert "NOT the model of" in out.out and "differs:" in out.err and "differs:" not in out.out
     assert release.main([str(tmp_path / "missing.pt"), "--out", str(tmp_path / "rel")]) == 2
-    assert "not found" in capsys.readouterr().err
+    err = capsys.readouterr()
+    assert "not found" in err.err and "error:" not in err.out
+    # the defaults: release/ in the working folder, full precision; --half is a flag, --name a file name
+    monkeypatch.chdir(tmp_path)
+    assert release.main(["run.pt"]) == 0 and (tmp_path / "release" / "run.pt").exists()
+    assert release.main(["run.pt", "--half", "--name", "small"]) == 0
+    assert "rounded to float16" in capsys.readouterr().out
+    weights = ckpt.read(tmp_path / "release" / "small.pt")["state_dict"].values()
+    assert {w.dtype for w in weights if w.is_floating_point()} == {torch.float16}
 
 
 @pytest.fixture(scope="module")
