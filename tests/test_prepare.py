@@ -363,6 +363,24 @@ def test_an_objects_job_writes_its_annotation_and_views_and_summarises_them():
     assert heavy["positives"] < row["positives"]
 
 
+def test_the_annotation_simulates_the_object_built_from_its_given_parts(monkeypatch):
+    """The simulator's object is made of the given convex parts (GPNet's decomposition), not of
+    the mesh's hull: the annotation receives those parts, as the layout's file holds them."""
+    seen = []
+
+    def annotate(*args, **kwargs):
+        seen.append(kwargs.get("parts"))
+        return real(*args, **kwargs)
+    real = prep.annotate
+    monkeypatch.setattr(prep, "annotate", annotate)
+    job = _block_job(TWO_HALVES, n_views=1)
+    prep._object_job(job)
+    assert len(seen) == 1 and seen[0] is not None and len(seen[0]) == 2
+    given = sorted(tuple(np.round(p.bounds, 6).ravel()) for p in TWO_HALVES)
+    got = sorted(tuple(np.round(np.stack([v.min(0), v.max(0)]) - [0, 0, 0.04], 6).ravel()) for v in seen[0])
+    assert got == given
+
+
 def test_an_object_without_given_parts_ships_its_decomposition():
     """An object that came without convex parts is decomposed by its job, and that
     decomposition (what the simulator built it from) is one of the files it writes."""
