@@ -37,6 +37,9 @@ CASES = {
     # finger bottoms 9 mm below the table
     "fingers_in_the_plane": (CUBOID, None, (0.13, 0, 0.0), (0.17, 0, 0.0), 0.0,
                              Status.COLLIDE_GROUND),
+    # finger bottoms 1 mm below the table: within the 2 mm tolerance, so no collision
+    "fingers_1mm_in_the_plane": (CUBOID, None, (0.13, 0, 0.008), (0.17, 0, 0.008), 0.0,
+                                 Status.UNTOUCHED),
     # centre 4 cm off the middle: the -x finger sits inside the body
     "finger_inside_body": (CUBOID, None, (0.0, 0, 0.035), (0.08, 0, 0.035), 0.0,
                            Status.COLLIDE_OBJECT),
@@ -68,6 +71,20 @@ def test_sanity_cases_all_modes(name):
     assert fast[0] == expected, name
     assert physics[0] == expected, f"{name}: physics without pre-check"
     assert reference[0] == expected, f"{name}: reference protocol"
+
+
+def test_a_world_answers_for_itself_while_another_world_is_open():
+    """Every PyBullet query names its world's client: with another world open first (PyBullet's
+    client 0, a 1 cm cube in it), the verdicts in the next world are the sanity cases' own,
+    in each mode."""
+    names = ["top_down_narrow_side", "fingers_1mm_in_the_plane", "finger_inside_body", "palm_through_top"]
+    grasps = [_grasp(*CASES[n][2:5]) for n in names]
+    centres = np.concatenate([c for c, _ in grasps])
+    quats = np.concatenate([q for _, q in grasps])
+    with World(object_spec(_box((0.01, 0.01, 0.01)))):
+        for kwargs in ({}, {"precheck": False}, {"mode": "reference"}):
+            got = simulate_grasps(CUBOID, centres, quats, **kwargs)
+            assert got.tolist() == [CASES[n][5] for n in names], kwargs
 
 
 # name: (mesh, mass, c1, c2, cos, how far the object rises (m))
