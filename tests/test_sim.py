@@ -87,6 +87,92 @@ def test_a_world_answers_for_itself_while_another_world_is_open():
             assert got.tolist() == [CASES[n][5] for n in names], kwargs
 
 
+class _ScriptedWorld:
+    """A fast-mode world whose fingers follow ``script(step) -> (q1, q2, v1, v2, touching)``
+    (the finger positions and speeds and whether both fingers touch, after that many steps);
+    it is also its own gripper.  Counts the steps and the lift's commands."""
+
+    def __init__(self, script):
+        self.script, self.steps, self.lifts, self.gripper = script, 0, [], self
+
+    def reset(self):
+        self.steps = 0
+
+    def step(self):
+        self.steps += 1
+
+    def now(self):
+        return self.script(self.steps)
+
+    def finger_positions(self):
+        return self.now()[:2]
+
+    def finger_velocities(self):
+        return self.now()[2:4]
+
+    def lift_velocity(self, velocity, force):
+        self.lifts.append(np.linalg.norm(velocity))
+
+    def place(self, *args):
+        pass
+
+    set_fingers = hold = close_velocity = close_to = place
+
+
+def _scripted(monkeypatch, script):
+    """grasp_fast's verdict in a scripted world, and that world (placement clear, the sweep on the object)."""
+    from l2g.sim import protocol
+    monkeypatch.setattr(protocol, "placement_collision", lambda world, precheck: None)
+    monkeypatch.setattr(protocol, "sweep_misses_object", lambda world: False)
+    monkeypatch.setattr(protocol, "finger_clearance", lambda world: 0.03)
+    monkeypatch.setattr(protocol, "fingers_touching", lambda world: (world.now()[4],) * 2)
+    world = _ScriptedWorld(script)
+    return protocol.grasp_fast(world, [0, 0, 0.1], [0, 0, 0, 1]), world
+
+
+def test_closing_gives_up_after_ten_still_steps_at_full_travel_or_after_one_second(monkeypatch):
+    """Fast mode's closing (the step counts GPNet's verdicts were matched with): untouched once
+    both fingers are slower than STALL_SPEED for STALL_STEPS steps in a row (a moving step starts
+    the count again; exactly STALL_SPEED is moving) or both reach their full travel; a timeout when
+    neither happens within MAX_CLOSE_STEPS."""
+    from l2g.sim.protocol import FINGER_TRAVEL, MAX_CLOSE_STEPS, STALL_SPEED, STALL_STEPS
+    still = lambda n: (0.01, 0.01, 0.0, STALL_SPEED / 2, False)                 # noqa: E731
+    assert _scripted(monkeypatch, still)[0] == Status.UNTOUCHED
+    assert _scripted(monkeypatch, still)[1].steps == STALL_STEPS
+    moving = lambda n: (0.01, 0.01, STALL_SPEED, 0.0, False)                    # noqa: E731
+    verdict, world = _scripted(monkeypatch, moving)
+    assert verdict == Status.TIMEOUT and world.steps == MAX_CLOSE_STEPS
+    # still for STALL_STEPS - 1 steps, one moving step, then still
+    jolt = lambda n: (0.01, 0.01, 0.01 if n == STALL_STEPS else 0.0, 0.0, False)   # noqa: E731
+    verdict, world = _scripted(monkeypatch, jolt)
+    assert verdict == Status.UNTOUCHED and world.steps == 2 * STALL_STEPS
+    # one finger at its full travel from the start, the other from step 3
+    travel = lambda n: (FINGER_TRAVEL, FINGER_TRAVEL if n >= 3 else 0.01, 0.1, 0.1, False)   # noqa: E731
+    verdict, world = _scripted(monkeypatch, travel)
+    assert verdict == Status.UNTOUCHED and world.steps == 3
+
+
+def test_lifting_drops_a_grasp_after_five_steps_without_contact_and_lifts_the_full_height(monkeypatch):
+    """After both fingers touch (step 1) and SQUEEZE_STEPS of squeezing, the lift: fallen once no
+    finger touches for LOST_STEPS steps in a row; held to the end, a success, after a lift of
+    LIFT_HEIGHT at most LIFT_SPEED, ramped up, each command moving it."""
+    from l2g.sim.protocol import (HOLD_STEPS, LIFT_HEIGHT, LIFT_SPEED, LOST_STEPS, SQUEEZE_STEPS,
+                                  TIME_STEP)
+    lift_starts = 1 + SQUEEZE_STEPS
+    dropped = lambda n: (0.01, 0.01, 0.0, 0.0, n <= lift_starts)                 # noqa: E731
+    verdict, world = _scripted(monkeypatch, dropped)
+    assert verdict == Status.FALLEN and world.steps == lift_starts + LOST_STEPS
+    held = lambda n: (0.01, 0.01, 0.0, 0.0, True)                              # noqa: E731
+    verdict, world = _scripted(monkeypatch, held)
+    speeds = np.array(world.lifts)
+    assert verdict == Status.SUCCESS and world.steps == lift_starts + len(speeds) + HOLD_STEPS
+    assert speeds.sum() * TIME_STEP == pytest.approx(LIFT_HEIGHT)
+    assert (speeds > 0).all() and speeds.max() == pytest.approx(LIFT_SPEED) and speeds[0] < LIFT_SPEED
+    # contact lost for LOST_STEPS - 1 steps mid-lift, then back: still a success
+    blink = lambda n: (0.01, 0.01, 0.0, 0.0, not lift_starts + 3 <= n < lift_starts + 3 + LOST_STEPS - 1)  # noqa: E731
+    assert _scripted(monkeypatch, blink)[0] == Status.SUCCESS
+
+
 # name: (mesh, mass, c1, c2, cos, how far the object rises (m))
 HELD = {
     # GPNet's mass (0.38 g): carried the whole 5 cm
