@@ -77,7 +77,8 @@ def test_a_world_answers_for_itself_while_another_world_is_open():
     """Every PyBullet query names its world's client: with another world open first (PyBullet's
     client 0, a 1 cm cube in it), the verdicts in the next world are the sanity cases' own,
     in each mode."""
-    names = ["top_down_narrow_side", "fingers_1mm_in_the_plane", "finger_inside_body", "palm_through_top"]
+    names = ["top_down_narrow_side", "fingers_1mm_in_the_plane", "fingers_in_the_plane", "finger_inside_body",
+             "palm_through_top"]
     grasps = [_grasp(*CASES[n][2:5]) for n in names]
     centres = np.concatenate([c for c, _ in grasps])
     quats = np.concatenate([q for _, q in grasps])
