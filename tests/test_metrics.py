@@ -134,6 +134,27 @@ def test_summarize_averages_views_then_shapes():
     assert list(table.index) == list(M.METRICS)
 
 
+def test_empty_views_are_those_without_a_grasp_per_seed_shape_and_view():
+    """A view is empty where it kept no grasp: ``n_grasps`` 0 where the rows have that column,
+    else a NaN simulation success at the top 100 %; only the simulation rows are read, one
+    entry per (seed, shape, view), sorted; without a seed column it is seed 0.  A seed's share
+    is the mean over its views."""
+    rows = pd.DataFrame({"shape": ["b", "a", "a", "b", "a"], "view": [0, 1, 0, 0, 0],
+                         "metric": ["simulation_success"] * 3 + ["coverage"] * 2,
+                         "top100": [np.nan, 0.5, 1.0, np.nan, np.nan]})
+    empty = M.empty_views(rows)
+    assert empty.index.names == ["seed", "shape", "view"]
+    assert empty.index.tolist() == [(0, "a", 0), (0, "a", 1), (0, "b", 0)]
+    assert empty.tolist() == [False, False, True]
+    counted = rows.assign(n_grasps=[3, 0, 2, 0, 0], top100=0.5)      # the count decides, not NaN
+    assert M.empty_views(counted).tolist() == [False, True, False]
+    two = pd.concat([rows.assign(seed=1), counted.drop(columns="n_grasps").assign(seed=0)], ignore_index=True)
+    assert M.empty_views(two).index.get_level_values("seed").tolist() == [0, 0, 0, 1, 1, 1]
+    shares = M.empty_shares(two)
+    assert shares.index.tolist() == [0, 1] and shares.tolist() == [0.0, pytest.approx(1 / 3)]
+    assert shares.dtype == float
+
+
 def test_precision_coverage_thresholds():
     views = [{"scores": np.array([0.9, 0.6]), "sim_success": np.array([True, False]),
               "matches": np.array([[True, False], [False, True]])}]
