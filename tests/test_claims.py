@@ -327,6 +327,39 @@ def test_seeds_are_drawn_apart_for_each_method():
     assert lo == pytest.approx(-0.1) and hi == pytest.approx(0.1)
 
 
+def test_the_resamples_are_fixed_streams_of_objects_and_of_each_method_s_seeds():
+    """Objects are drawn with replacement from the claims' seed, one object too; each method's
+    seeds from a stream of its own, the same on every call."""
+    assert C.resample(1, 0, 5).tolist() == [[0]] * 5
+    with pytest.raises(ValueError, match="no objects"):
+        C.resample(0, 0, 5)
+    draws = C.resample_seeds(3, 7, 0, 400)
+    assert draws.shape == (400, 3) and set(np.unique(draws)) == {0, 1, 2}
+    assert np.array_equal(draws, C.resample_seeds(3, 7, 0, 400))
+    assert not np.array_equal(draws, C.resample_seeds(3, 7, 1, 400))
+
+
+def test_a_resample_s_value_is_the_mean_over_its_drawn_seeds_of_each_one_s_mean_over_the_drawn_objects():
+    values = np.array([[1.0, 2.0, 3.0], [10.0, 20.0, 30.0]])           # 2 seeds x 3 objects
+    objects = np.array([[0, 1, 2], [2, 2, 2]])                          # 2 resamples
+    seeds = np.array([[0, 1], [1, 1]])
+    # seed means 2 / 20 and 3 / 30; drawn seeds (0, 1) -> 11, (1, 1) -> 30
+    np.testing.assert_array_equal(C._seed_means(values, objects, seeds), [11.0, 30.0])
+    # NaN left out: a seed with no value on the drawn objects drops out, all NaN is NaN
+    holed = np.array([[np.nan, np.nan, 3.0], [10.0, np.nan, 30.0]])
+    np.testing.assert_array_equal(C._seed_means(holed, np.array([[0, 1, 0], [1, 1, 1]]), seeds)[:1], [10.0])
+    assert np.isnan(C._seed_means(holed, np.array([[0, 1, 0], [1, 1, 1]]), seeds)[1])
+
+
+def test_runs_are_paired_by_object_name_whatever_their_order_or_objects():
+    a = pd.Series({"mug": 0.2, "box": 0.4, "can": 0.9})
+    est, lo, hi = C.paired_difference(a, a[::-1], 0, 300)              # the same run, listed backwards
+    assert (est, lo, hi) == (0.0, 0.0, 0.0)
+    b = pd.Series({"box": 0.4, "can": 0.9, "jar": 0.5})                 # one object each the other lacks
+    est, lo, hi = C.paired_difference(a, b, 0, 300)
+    assert est == pytest.approx(0.5 - 0.6) and lo <= est <= hi
+
+
 def test_drop_uses_one_seed_draw_per_method_for_both_columns():
     # Guards against drawing seeds per table rather than per method: a seed's offset,
     # the same at top 10 % and top 100 %, cancels in its own drop only when both columns
@@ -421,9 +454,12 @@ def test_compare_runs_averages_seeds_as_the_claims_and_pairs_the_objects():
     assert np.allclose(table["b"], base.mean()) and np.allclose(table["a"] - table["b"], table["difference"])
     assert (table["low"] > 0).all() and set(table["side"]) == {"above"}
     assert set(C.compare_runs(b, a, seed=0, n_boot=200)["side"]) == {"below"}
-    one = C.compare_runs(a, b, 0, metrics=["coverage"], columns=["top10"], n_boot=200)
-    want = C.paired_difference(C.per_object(a, "coverage", "top10"), C.per_object(b, "coverage", "top10"), 0, 200)
+    noisy = b.assign(top10=b["top10"] + rng.normal(0, 0.05, len(b)))    # intervals that move with the draws
+    one = C.compare_runs(a, noisy, 3, metrics=["coverage"], columns=["top10"], n_boot=200)
+    want = C.paired_difference(C.per_object(a, "coverage", "top10"), C.per_object(noisy, "coverage", "top10"), 3, 200)
     assert len(one) == 1 and tuple(one.loc[0, ["difference", "low", "high"]]) == pytest.approx(want)
+    assert want != pytest.approx(C.paired_difference(C.per_object(a, "coverage", "top10"),
+                                                     C.per_object(noisy, "coverage", "top10"), 4, 200))
     # seed 3 leaves the first object without a grasp: that seed's mean is over the others
     holed = b.copy()
     holed.loc[(holed["seed"] == 3) & (holed["shape"] == SHAPES[0]), PERCENT_COLUMNS] = np.nan

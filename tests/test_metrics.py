@@ -134,6 +134,28 @@ def test_summarize_averages_views_then_shapes():
     assert list(table.index) == list(M.METRICS)
 
 
+def test_seed_summaries_list_every_seed_sorted_and_every_metric_with_the_columns_asked():
+    """Each seed's numbers, seeds in order whatever order the rows come in, every metric of
+    METRICS (NaN where the rows have none), only the columns asked for; the seed mean keeps
+    the groups it is asked to keep apart, sorted; a run without a seed column is seed 0."""
+    def rows(seed, value, metrics=("simulation_success", "coverage")):
+        return pd.DataFrame([{"seed": seed, "shape": "a", "view": 0, "metric": m, "top10": value,
+                              "top100": value / 2, "k10": 1.0} for m in metrics])
+    per_view = pd.concat([rows(1, 0.8), rows(0, 0.4)], ignore_index=True)
+    per_seed = M.seed_summaries(per_view, columns=["top10"])
+    assert per_seed.index.names == ["seed", "metric"] and list(per_seed.columns) == ["top10"]
+    assert per_seed.index.tolist() == [(s, m) for s in (0, 1) for m in M.METRICS]
+    assert per_seed.loc[(1, "simulation_success"), "top10"] == 0.8
+    assert per_seed.loc[(0, "rule_based_success")].isna().all()            # no rows of that metric
+    table = M.summarize(per_view, columns=["top100"])
+    assert list(table.columns) == ["top100"] and table.loc["coverage", "top100"] == pytest.approx(0.3)
+    alone = M.seed_summaries(rows(0, 0.4).drop(columns="seed"), columns=["top10"])
+    assert alone.index.get_level_values("seed").unique().tolist() == [0]
+    budgets = pd.DataFrame({"train_views": [9600, 1200, 9600, 1200], "sim": [0.9, 0.5, 0.7, np.nan]})
+    means = M.seed_mean(budgets, "train_views")
+    assert means.index.tolist() == [1200, 9600] and means["sim"].tolist() == [0.5, pytest.approx(0.8)]
+
+
 def test_empty_views_are_those_without_a_grasp_per_seed_shape_and_view():
     """A view is empty where it kept no grasp: ``n_grasps`` 0 where the rows have that column,
     else a NaN simulation success at the top 100 %; only the simulation rows are read, one

@@ -174,6 +174,73 @@ def test_lifting_drops_a_grasp_after_five_steps_without_contact_and_lifts_the_fu
     assert _scripted(monkeypatch, blink)[0] == Status.SUCCESS
 
 
+class _ScriptedReferenceWorld:
+    """A reference-mode world (and gripper) that records the commands: the fingers touch once a
+    width of at most ``touch_at`` is asked for (None: never); the lift reaches its target after
+    ``lift_steps`` steps."""
+
+    def __init__(self, touch_at, lift_steps=8):
+        self.touch_at, self.lift_steps, self.gripper = touch_at, lift_steps, self
+        self.widths, self.speeds, self.target = [], [], None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def step(self):
+        pass
+
+    def touching(self):
+        return self.touch_at is not None and bool(self.widths) and self.widths[-1] <= self.touch_at + 1e-12
+
+    def close_position(self, width, force):
+        self.widths.append(width)
+
+    def finger_positions(self):
+        return (0.0, 0.0)
+
+    def lift_position(self, target, force, max_velocity):
+        self.target = target
+        self.speeds.append(max_velocity)
+
+    def lift_positions(self):
+        return self.target if len(self.speeds) >= self.lift_steps else 0 * self.target
+
+    def place(self, *args):
+        pass
+
+    hold = place
+
+
+def test_the_reference_protocol_closes_in_1_mm_steps_presses_1_mm_more_and_ramps_the_lift(monkeypatch):
+    """GPNet's way, commanded: finger widths from 1 mm under fully open down to the minimum in
+    1 mm steps until both fingers touch, then one step 1 mm further in; the lift's speed limit
+    ramps over LIFT_RAMP_STEPS to REFERENCE_LIFT_SPEED.  Never touched: untouched after the
+    minimum width."""
+    from l2g.sim import protocol
+    from l2g.sim.protocol import LIFT_RAMP_STEPS, MAX_WIDTH, MIN_WIDTH, REFERENCE_LIFT_SPEED
+    monkeypatch.setattr(protocol, "placement_collision", lambda world, precheck: None)
+    monkeypatch.setattr(protocol, "fingers_touching", lambda world: (world.touching(),) * 2)
+    worlds = []
+
+    def world(spec, *args):
+        worlds.append(_ScriptedReferenceWorld(*spec))
+        return worlds[-1]
+    monkeypatch.setattr(protocol, "World", world)
+    touch = MAX_WIDTH - 0.005
+    assert protocol.grasp_reference((touch,), [0, 0, 0.1], [0, 0, 0, 1]) == Status.SUCCESS
+    w = worlds[-1]
+    np.testing.assert_allclose(w.widths, [MAX_WIDTH - 0.001 * k for k in range(1, 6)] + [touch - 0.001])
+    np.testing.assert_allclose(w.speeds, [REFERENCE_LIFT_SPEED * min(1.0, (i + 1) / LIFT_RAMP_STEPS)
+                                          for i in range(8)])
+    assert protocol.grasp_reference((None,), [0, 0, 0.1], [0, 0, 0, 1]) == Status.UNTOUCHED
+    widths = worlds[-1].widths
+    assert widths[0] == pytest.approx(MAX_WIDTH - 0.001) and widths[-1] == pytest.approx(MIN_WIDTH)
+    np.testing.assert_allclose(np.diff(widths), -0.001)
+
+
 # name: (mesh, mass, c1, c2, cos, how far the object rises (m))
 HELD = {
     # GPNet's mass (0.38 g): carried the whole 5 cm
