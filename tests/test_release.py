@@ -2,6 +2,7 @@
 trained one, smaller, byte-deterministic, and the files dvc.lock says the pipeline made."""
 import copy
 import hashlib
+import io
 import zipfile
 from pathlib import Path
 
@@ -126,8 +127,12 @@ def test_check_release_names_what_differs_and_the_command_line(tmp_path, capsys,
     model, save = tiny("l2g")
     save(model, tmp_path / "run.pt", extra=trained_extra(model, seconds=1.0))
     assert release.main([str(tmp_path / "run.pt"), "--out", str(tmp_path / "rel")]) == 0
-    assert "bit for bit" in capsys.readouterr().out
+    src, rel = tmp_path / "run.pt", tmp_path / "rel" / "run.pt"
+    n = sum(t.numel() for t in ckpt.read(rel)["state_dict"].values())
+    assert capsys.readouterr().out == (f"{src} ({src.stat().st_size / 1e6:.1f} MB) -> {rel} "
+                                       f"({rel.stat().st_size / 1e6:.1f} MB, {n:,} weights bit for bit)\n")
     assert release.main(["--check", str(tmp_path / "run.pt"), str(tmp_path / "rel" / "run.pt")]) == 0
+    assert capsys.readouterr().out == f"{rel}: the same model as {src}\n"
     # One weight moved by one unit in the last place: found.
     payload = ckpt.read(tmp_path / "rel" / "run.pt")
     key = next(iter(payload["state_dict"]))
@@ -140,7 +145,8 @@ def test_check_release_names_what_differs_and_the_command_line(tmp_path, capsys,
     capsys.readouterr()
     assert release.main(["--check", str(tmp_path / "run.pt"), str(tmp_path / "bad.pt")]) == 1
     out = capsys.readouterr()
-    assert "NOT the model of" in out.out and "differs:" in out.err and "differs:" not in out.out
+    assert out.out == f"{tmp_path / 'bad.pt'}: NOT the model of {src}\n"
+    assert "differs:" in out.err and "differs:" not in out.out
     assert release.main([str(tmp_path / "missing.pt"), "--out", str(tmp_path / "rel")]) == 2
     err = capsys.readouterr()
     assert "not found" in err.err and "error:" not in err.out
@@ -148,9 +154,24 @@ def test_check_release_names_what_differs_and_the_command_line(tmp_path, capsys,
     monkeypatch.chdir(tmp_path)
     assert release.main(["run.pt"]) == 0 and (tmp_path / "release" / "run.pt").exists()
     assert release.main(["run.pt", "--half", "--name", "small"]) == 0
-    assert "rounded to float16" in capsys.readouterr().out
+    assert capsys.readouterr().out.endswith(" weights rounded to float16)\n")
     weights = ckpt.read(tmp_path / "release" / "small.pt")["state_dict"].values()
     assert {w.dtype for w in weights if w.is_floating_point()} == {torch.float16}
+    # a release that does not reproduce its source is refused, naming it
+    payload = ckpt.read(tmp_path / "release" / "run.pt")
+    first = next(iter(payload["state_dict"]))
+    payload["state_dict"][first] = payload["state_dict"][first] + 1
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    monkeypatch.setattr(release, "release_bytes", lambda src, half: buffer.getvalue())
+    assert release.main(["run.pt", "--name", "broken"]) == 2
+    assert "does not reproduce run.pt: " in capsys.readouterr().err
+
+
+def test_float16_rounds_floating_tensors_only():
+    assert release._half(torch.tensor([1.5], dtype=torch.float64)).dtype == torch.float16
+    counter = torch.tensor([7, 9])
+    assert release._half(counter).dtype == torch.int64 and release._half(counter).tolist() == [7, 9]
 
 
 @pytest.fixture(scope="module")
