@@ -381,6 +381,31 @@ def test_the_annotation_simulates_the_object_built_from_its_given_parts(monkeypa
     assert got == given
 
 
+def test_the_store_s_folders_hold_only_their_files_copies_stand_in_for_links_and_removal_is_whole(tmp_path, monkeypatch):
+    """A folder written over a stale temporary one of the same name holds only the files given;
+    where the file system has no hard links, a placed file is a copy of the same bytes; removing
+    the progress removes its whole folder."""
+    final = tmp_path / "store" / "block"
+    stale = final.with_name(f".block.{os.getpid()}.tmp")
+    stale.mkdir(parents=True)
+    (stale / "stray.npy").write_bytes(b"old")
+    prep._write_folder(final, {"a/b.npy": b"new"})
+    assert sorted(p.relative_to(final).as_posix() for p in final.rglob("*") if p.is_file()) == ["a/b.npy"]
+    assert not stale.exists()
+
+    def no_links(src, dst):
+        raise OSError("no hard links here")
+    monkeypatch.setattr(prep.os, "link", no_links)
+    dest = tmp_path / "benchmark" / "a" / "b.npy"
+    prep._link_into_place(final / "a" / "b.npy", dest)
+    assert dest.read_bytes() == b"new" and not os.path.samefile(dest, final / "a" / "b.npy")
+    progress = prep._Progress(tmp_path / "benchmark")
+    progress.put("block", "fp", {"files": {"x.npy": b"1"}, "row": {"name": "block"}})
+    assert progress.row("block", "fp") == {"name": "block"}
+    progress.remove()
+    assert not progress.dir.exists()
+
+
 def test_an_object_without_given_parts_ships_its_decomposition():
     """An object that came without convex parts is decomposed by its job, and that
     decomposition (what the simulator built it from) is one of the files it writes."""
