@@ -198,6 +198,17 @@ def _check(src, payload, path) -> tuple[list[str], int]:
     return release.check_release(src, path), release.main(["--check", str(src), str(path)])
 
 
+@pytest.mark.parametrize("key", ["kind", "version"])
+def test_the_check_fails_a_release_of_another_kind_or_format_version(released, tmp_path, key):
+    """A GPNet checkpoint shipped as L2G's, or one of another checkpoint format: refused, naming
+    the field and both values."""
+    src, _, payload = released
+    payload[key] = "gpnet" if key == "kind" else 999
+    problems, rc = _check(src, payload, tmp_path / "bad.pt")
+    assert rc == 1 and any(p.startswith(f"{key} differs: ") and repr(payload[key]) in p for p in problems), problems
+    assert any(repr(ckpt.read(src)[key]) in p for p in problems), problems
+
+
 @pytest.mark.parametrize("key,value", [("score_threshold", 0.7), ("encoder", "deco"), ("n_samples", 64)])
 def test_the_check_fails_a_release_whose_config_is_not_the_trained_one(released, tmp_path, capsys, key, value):
     """Another threshold or architecture shipped with the trained weights: not the model
