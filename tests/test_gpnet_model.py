@@ -10,7 +10,7 @@ from l2g.data.views import visible_grasps
 from l2g.models.gpnet import (GPNet, grasp_nms, load_checkpoint, make_anchors,
                               make_proposals, proposal_labels, save_checkpoint)
 from l2g.models.gpnet import inference, losses, targets
-from l2g.models.gpnet.proposals import training_anchors
+from l2g.models.gpnet.proposals import _chunked_min_dist, _grid, _pairs_within, training_anchors
 
 SMALL = dict(encoder="pointnet", local_k=16, max_proposals_train=256, cls_grasps=64,
              chunk_size=512, head_width=0.25)
@@ -79,7 +79,6 @@ def test_anchor_cap_keeps_nearest_to_cloud():
 def test_the_nearest_point_distance_looks_at_every_chunk_of_the_cloud():
     """make_anchors' distance of each anchor to the cloud, chunked over the points: the
     nearest point may lie in any chunk (here chunks of 2 points, the nearest ones last)."""
-    from l2g.models.gpnet.proposals import _chunked_min_dist
     queries = torch.tensor([[0.0, 0, 0], [1.0, 0, 0]])
     points = torch.tensor([[5.0, 0, 0]] * 8 + [[0.0, 0, 0.5], [1.0, 0.25, 0]])
     got = _chunked_min_dist(queries, points, chunk=2)
@@ -135,7 +134,6 @@ def test_anchors_refuse_points_that_are_not_n_by_3(shape, which):
 
 
 def test_the_grid_is_its_cell_centres_rounded_once_to_float32():
-    from l2g.models.gpnet.proposals import _grid
     grid = _grid(10, 0.022)
     axis = (np.arange(10) + 0.5) * 0.022
     exact = np.stack(np.meshgrid(axis - 0.11, axis - 0.11, axis, indexing="ij"), -1).reshape(-1, 3)
@@ -167,7 +165,6 @@ def test_a_cell_on_the_box_edge_is_inside_and_an_axis_one_pitch_wide_is_not_wide
 
 
 def test_the_outside_cells_are_distinct_and_the_training_cap_is_the_one_given():
-    from l2g.models.gpnet.proposals import _grid
     box = np.array([[-0.1, -0.1, 0.0], [0.1, 0.1, 0.2]])    # 8 x 8 x 9 cells inside, 424 outside
     for seed in range(3):
         t = training_anchors(box, box, 10, 0.022, 1000, 424, np.random.default_rng(seed))
@@ -192,7 +189,6 @@ def test_the_anchor_cap_breaks_distance_ties_by_grid_order():
 def test_a_query_on_a_cloud_point_is_at_distance_zero():
     """Exact distances (not the matrix-product form, whose rounding leaves ~1e-4 m on points
     this close), on a cloud large enough for torch to choose that form by default."""
-    from l2g.models.gpnet.proposals import _chunked_min_dist
     pts = torch.as_tensor(np.random.default_rng(3).uniform(-0.1, 0.1, (500, 3)), dtype=torch.float32)
     assert (_chunked_min_dist(pts[::7] + 0, pts) == 0).all()
 
@@ -222,7 +218,6 @@ def test_an_empty_cloud_has_no_proposals():
 
 
 def test_pairs_within_a_radius_are_strict_chunked_and_empty_without_grasps():
-    from l2g.models.gpnet.proposals import _pairs_within
     a = np.array([[0.0, 0, 0], [0.25, 0, 0], [0.5, 0, 0], [2.0, 0, 0]])
     b = np.array([[0.0, 0, 0], [0.5, 0, 0]])
     for chunk in (1, 3, 4096):
