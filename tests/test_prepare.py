@@ -15,7 +15,7 @@ import trimesh
 import yaml
 from scipy.spatial import cKDTree
 
-from l2g.config import load_params
+from l2g.config import Simulation, load_params
 from l2g.data import prepare as prep
 from l2g.data.layout import GPNetData
 from l2g.data.prepare import PRETRAIN_POINTS, data_summary, prepare_benchmark, write_pretraining_shapes
@@ -275,6 +275,62 @@ def test_a_rerun_with_fewer_views_leaves_no_view_of_the_earlier_run(tmp_path, st
             ["CameraInfo.npy", *(f"render{v}Depth0001.exr" for v in range(n))], name
     prep.prepare_benchmark(tmp_path / "fresh", fewer, seed=3, progress=False)
     assert digest(root) == digest(tmp_path / "fresh")
+
+
+def test_a_rerun_decomposes_again_rather_than_take_an_earlier_decomposition_as_given_parts(tmp_path, stand_in):
+    """A procedural object's decomposition, left in objects/ by an earlier run into the same
+    folder, is not read as parts the object came with: the rerun's benchmark is a fresh
+    prepare's."""
+    root = tmp_path / "benchmark"
+    table = prep.prepare_benchmark(root, _store_params(tmp_path), seed=3, progress=False)
+    name = table.loc[table["split"] == "train", "name"].iloc[0]
+    (root / "objects" / f"{name}_vhacd.obj").write_text(_obj(TWO_HALVES))   # as a real run leaves it
+    stand_in.clear()
+    more = _store_params(tmp_path, pairs_per_object=5)
+    prep.prepare_benchmark(root, more, seed=3, progress=False)
+    assert name in stand_in
+    prep.prepare_benchmark(tmp_path / "fresh", more, seed=3, progress=False)
+    assert digest(root) == digest(tmp_path / "fresh")
+
+
+def test_the_objects_mass_follows_the_density_asked_for(tmp_path, stand_in):
+    """``prepare.density`` (kg/m^3) sets every object's mass, the simulated one included,
+    over GPNet's 2 x volume and over a mass the object came with."""
+    table = prep.prepare_benchmark(tmp_path / "b", _store_params(tmp_path, density=750.0), seed=3, progress=False)
+    np.testing.assert_allclose(table["mass"], 750.0 * table["volume"], rtol=1e-12)
+    for name, mass in zip(table["name"], table["mass"]):
+        urdf = (tmp_path / "b" / "objects" / f"{name}.urdf").read_text()
+        assert float(urdf.split('<mass value="')[1].split('"')[0]) == pytest.approx(mass, rel=1e-9), name
+
+
+def test_the_objects_run_where_the_simulation_params_say_with_a_progress_bar(tmp_path, stand_in, monkeypatch, capsys):
+    """``simulation`` picks the backend and cluster that run the objects' jobs, with
+    ``prepare.workers`` processes; the benchmark's folder is made with its parents; a bar
+    counts the objects unless asked not to."""
+    calls = []
+    real = prep.run_tasks
+    monkeypatch.setattr(prep, "run_tasks", lambda fn, tasks, **kw: calls.append(kw) or real(fn, tasks))
+    p = _store_params(tmp_path, workers=3)
+    root = tmp_path / "not" / "yet" / "there"
+    prep.prepare_benchmark(root, p, seed=3, simulation=Simulation("ray", "ray://head:10001"))
+    assert calls == [{"workers": 3, "backend": "ray", "address": "ray://head:10001"}]
+    assert (root / "train_set.csv").is_file()
+    assert "objects: 100%" in capsys.readouterr().err
+    prep.prepare_benchmark(tmp_path / "local", p, seed=3, progress=False)
+    assert calls[-1] == {"workers": 3, "backend": "local", "address": None}
+
+
+def test_objects_a_backend_never_returned_are_named_and_nothing_is_written(tmp_path, stand_in, monkeypatch):
+    """A backend that ends without one object's result (a lost worker): the prepare fails
+    naming that object, keeps what finished for a resume and writes no benchmark."""
+    real = prep.run_tasks
+    monkeypatch.setattr(prep, "run_tasks", lambda fn, tasks, **kw: ((k, r) for k, r in real(fn, tasks)
+                                                                     if tasks[k]["name"] != "shift_ycb_block"))
+    root = tmp_path / "benchmark"
+    with pytest.raises(RuntimeError, match=r"1 objects were not prepared \(first: shift_ycb_block\)"):
+        prep.prepare_benchmark(root, _store_params(tmp_path), seed=3, progress=False)
+    assert len(list((tmp_path / ".benchmark.partial").glob("*.json"))) == 3
+    assert not (root / "images").exists() and not (root / "train_set.csv").exists()
 
 
 def _prepare_module_of(package: Path):

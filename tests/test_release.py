@@ -314,3 +314,18 @@ def test_shipped_checkpoints_load_and_predict_on_the_example():
         from l2g.inference import predict_cloud
         grasps = predict_cloud(cloud, path)
         assert len(grasps["scores"]) > 0, path
+
+
+def test_the_check_names_exactly_the_extra_entries_that_differ(released, tmp_path):
+    """A release whose training record lost one entry, gained one and changed one: the
+    check names those three and none of the entries that agree."""
+    src, _, payload = released
+    extra = payload["extra"]
+    agreeing = sorted(k for k in extra if k != "released_from")
+    assert len(agreeing) >= 3, agreeing
+    dropped, changed = agreeing[0], agreeing[1]
+    del extra[dropped]
+    extra[changed] = ("not", "the", "trained", "value")
+    extra["stray"] = 1
+    problems, rc = _check(src, payload, tmp_path / "bad.pt")
+    assert rc == 1 and f"extra differs on {sorted([dropped, changed, 'stray'])}" in problems, problems
