@@ -2,12 +2,13 @@
 weights rounded to float16 (what ``python -m l2g.release --half`` ships), beside the
 pipeline's evaluation of the same float32 model.
 
-    python benchmarks/half_precision.py [--run gpnet_pointnet2] [--benchmark procedural] [--seed 0]
+    python benchmarks/half_precision.py [--run gpnet_pointnet2] [--benchmark procedural] [--seed 0] [--variant x8]
 
 Evaluates exactly as the evaluation stage does (same views, cloud sampling seed,
 simulator, headline protocol) and prints Table 5.1's cells (percent) of both and their
 difference, plus how many predicted grasps differ.  Needs the pipeline's outputs of the
-run (``dvc repro evaluate_gpnet@<run>-<k>``), made on the same kind of CPU.
+run (``dvc repro evaluate_gpnet@<run>-<k>``, or with ``--variant x<m>`` the learning curve's
+point of budget ``m``, ``evaluate_curve_gpnet@<run>-<m>-<k>``), made on the same kind of CPU.
 """
 from __future__ import annotations
 
@@ -33,9 +34,10 @@ def main() -> None:
     ap.add_argument("--run", default="gpnet_pointnet2")
     ap.add_argument("--benchmark", default="procedural")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--variant", default="", help="a learning-curve point, x<m> (default: the study's own run)")
     args = ap.parse_args()
     params = load_params("params.yaml", seed=args.seed)
-    study = Study(args.benchmark)
+    study = Study(args.benchmark, variant=args.variant)
     source = study.model(args.run, args.seed)
     torch.set_num_threads(params.train.threads)
     with tempfile.TemporaryDirectory() as tmp:

@@ -340,3 +340,26 @@ def test_a_findings_table_without_its_markers_is_a_one_line_error(tmp_path, caps
         assert err.count("\n") == 1 and str(findings) in err and says.format(begin=begin, end=end) in err, err
         assert findings.read_text() == damaged and copy.read_text() == readme_text
         assert (reports / "tables.md").read_text() == index_text
+
+
+@pytest.mark.parametrize("scale,reported,seeds,label", [
+    ("default", "", [0, 1, 2], "1x, 3 seeds"),
+    ("default", "variants/x8/", [0], "8x, seed 0"),
+    ("long", "variants/x3/", [0, 1], "10x x3, 2 seeds"),
+])
+def test_a_reports_budget_and_seeds_reach_the_claims_overview(tmp_path, scale, reported, seeds, label):
+    """The report's notes name its scale, the budget of the points it presents and its seeds;
+    the findings' claims table labels each benchmark's column with them (a report of the
+    8x points is never shown as the 1x study's)."""
+    from dataclasses import replace
+
+    from l2g.config import load_params
+    from l2g.report.markdown import notes_markdown
+    params = load_params(ROOT / "params.yaml")
+    params = replace(params, scale=scale, seeds=seeds, curve=replace(params.curve, reported=reported))
+    notes = notes_markdown(params, {"l2g_deco": "L2G-DeCo"})
+    assert (f"*x{reported[10:-1]}*: the learning curve's points" in notes) == bool(reported)
+    bench = tmp_path / "gpnet"
+    bench.mkdir()
+    (bench / "tables.md").write_text(f"# Results\n\n{notes}")
+    assert readme._scale_and_seeds(bench) == label

@@ -224,13 +224,17 @@ def _ratio(q: C.Quantity) -> str:
 
 
 def _scale_and_seeds(bench: Path) -> str:
-    """"1x, 3 seeds" from the first lines of the benchmark's tables.md ("scale `default`, seeds 0, 1, 2")."""
-    found = re.search(r"scale `([^`]+)`, (seeds? \d+(?:, \d+)*)", (bench / "tables.md").read_text()[:2000])
+    """"1x, 3 seeds" from the first lines of the benchmark's tables.md ("scale `default`, seeds 0, 1, 2";
+    a report of the learning curve's points: "scale `default` x8, seed 0", 8x)."""
+    found = re.search(r"scale `([^`]+)`(?: x(\d+))?, (seeds? \d+(?:, \d+)*)", (bench / "tables.md").read_text()[:2000])
     if not found:
         raise ValueError(f"{bench / 'tables.md'}: no \"scale `<scale>`, seed(s) <k>\" in its first lines")
-    seeds = found.group(2).split(" ", 1)[1].split(", ")
-    return (f"{SCALES.get(found.group(1), f'scale `{found.group(1)}`')}, "
-            + (f"{len(seeds)} seeds" if len(seeds) > 1 else f"seed {seeds[0]}"))
+    scale, budget = found.group(1), found.group(2)
+    label = SCALES.get(scale, f"scale `{scale}`")
+    if budget:
+        label = f"{budget}x" if scale == "default" else f"{label} x{budget}"
+    seeds = found.group(3).split(" ", 1)[1].split(", ")
+    return f"{label}, " + (f"{len(seeds)} seeds" if len(seeds) > 1 else f"seed {seeds[0]}")
 
 
 def claims_overview(root: Path) -> str:

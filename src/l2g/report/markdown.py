@@ -43,7 +43,9 @@ def notes_markdown(params, names: dict[str, str]) -> str:
     seed_note = (f"seed {seeds[0]}" if len(seeds) == 1 else
                  f"seeds {', '.join(map(str, seeds))} (a run's cell: the mean of its seeds' values, each seed's "
                  "computed as a single-seed run's, the claims' average; each seed's value on its own row below)")
-    return (f"Benchmark `{params.benchmark}`, scale `{params.scale}`, {seed_note}; runs from params.yaml: "
+    budget = params.curve.reported.removeprefix("variants/").rstrip("/")     # "x8"; "" for the study's own runs
+    trained = (f" {budget}" if budget else "")
+    return (f"Benchmark `{params.benchmark}`, scale `{params.scale}`{trained}, {seed_note}; runs from params.yaml: "
             + ", ".join(f"`{r}` ({n})" for r, n in names.items()) + ". Percent with one decimal; *diff* = "
             "ours - thesis in percentage points. The thesis' numbers: docs/thesis_tables.csv (copied from the "
             "thesis; docs/published_numbers.md). **Headline protocol: GPNet's** (a view without a grasp is left "
@@ -53,7 +55,10 @@ def notes_markdown(params, names: dict[str, str]) -> str:
             "GPNet keeps about 10 grasps per shape after NMS, L2G about 100: the top k % of each compares "
             "different counts, hence the count-fair table (the first 1, 5, 10 grasps of each view). *Views without "
             "a grasp*: the share of the views a row's averages leave out (or, where they are scored 0, count as "
-            "0), beside every row.\n")
+            "0), beside every row."
+            + (f" *{budget}*: the learning curve's points of {budget[1:]} times the scale's training views "
+               f"(`curve.reported: {params.curve.reported}`, schedule `{params.train.schedule}`), presented in "
+               "place of the study's own runs." if budget else "") + "\n")
 
 
 def figures_note(benchmark: str) -> str:
