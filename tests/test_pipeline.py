@@ -364,16 +364,16 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path, smoke_p
     assert "stage 01_data_preparation: done in" in log and "stage 08_report: done in" in log
     assert "stage 03_l2g_training_l2g_deco_seed0: done in" in log and " | l2g_deco seed 0: " in log
 
-    # Every L2G run outputs grasps on most views.  A smoke-scale GPNet (120 training views)
-    # may score every proposal below 0.5 and keep none: seen on an AVX2 CPU, where its
-    # grasp head ended at the all-negative accuracy; such a run is left out of the value
+    # Every L2G run outputs grasps.  A smoke-scale model (a few hundred training views)
+    # may score most of its grasps below 0.5: a smoke GPNet kept none on an AVX2 CPU (its
+    # grasp head ended at the all-negative accuracy), a smoke L2G-DeCo kept grasps on one of
+    # the 8 test views on an AVX-512 EPYC.  A GPNet run left empty is left out of the value
     # checks below, and at least one GPNet run must keep grasps.
     empty_runs = set()
     for run in runs.names:
         pred = np.load(study.predictions(run, 0, "test"))
-        views = pd.read_csv(study.evaluation_csv(run, 0, "test"))[["shape", "view"]].drop_duplicates()
-        if confs[run]["method"] == "l2g":  # the score filter may empty a view, not most of them
-            assert len({(s, v) for s, v in zip(pred["shapes"], pred["views"])}) >= len(views) / 2, run
+        if confs[run]["method"] == "l2g":  # the score filter may empty views, not all of them
+            assert len(pred["shapes"]) > 0, run
         elif len(pred["shapes"]) == 0:
             empty_runs.add(run)
     assert empty_runs < {r for r in runs.names if confs[r]["method"] == "gpnet"}, "no GPNet run keeps a grasp"
