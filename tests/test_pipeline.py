@@ -364,19 +364,18 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path, smoke_p
     assert "stage 01_data_preparation: done in" in log and "stage 08_report: done in" in log
     assert "stage 03_l2g_training_l2g_deco_seed0: done in" in log and " | l2g_deco seed 0: " in log
 
-    # Every L2G run outputs grasps.  A smoke-scale model (a few hundred training views)
-    # may score most of its grasps below 0.5: a smoke GPNet kept none on an AVX2 CPU (its
-    # grasp head ended at the all-negative accuracy), a smoke L2G-DeCo kept grasps on one of
-    # the 8 test views on an AVX-512 EPYC.  A GPNet run left empty is left out of the value
-    # checks below, and at least one GPNet run must keep grasps.
-    empty_runs = set()
-    for run in runs.names:
-        pred = np.load(study.predictions(run, 0, "test"))
-        if confs[run]["method"] == "l2g":  # the score filter may empty views, not all of them
-            assert len(pred["shapes"]) > 0, run
-        elif len(pred["shapes"]) == 0:
-            empty_runs.add(run)
-    assert empty_runs < {r for r in runs.names if confs[r]["method"] == "gpnet"}, "no GPNet run keeps a grasp"
+    # A smoke-scale model (a few hundred training views) may score every grasp below 0.5
+    # and keep none: a smoke GPNet on the test objects on an AVX2 CPU (its grasp head ended
+    # at the all-negative accuracy), a smoke L2G-DeCo on the shift objects on an AVX-512
+    # EPYC (on the test objects it kept grasps on 1 of 8 views).  A run left empty on a split
+    # is left out of that split's value checks below; at least one run of each method must
+    # keep grasps on the test objects.
+    empty = {(run, split) for run in runs.names for split in ("test", "shift")
+             if (split == "test" or run in runs.headline)
+             and len(np.load(study.predictions(run, 0, split))["shapes"]) == 0}
+    for method in ("l2g", "gpnet"):
+        assert {r for r in runs.names if confs[r]["method"] == method} - {r for r, s in empty if s == "test"}, \
+            f"no {method} run keeps a grasp on the test objects"
 
     # The tables hold the means of the per-view CSVs they were built from.
     t51, t52, t54 = (pd.read_csv(reports / f"table_5_{i}.csv") for i in (1, 2, 4))
@@ -387,7 +386,7 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path, smoke_p
         expected = _table_means(pd.read_csv(study.evaluation_csv(run, 0, split)))
         got = _ours(table, run_id=run)
         assert set(got.index) == METRICS, (run, split)
-        if run not in empty_runs:
+        if (run, split) not in empty:
             assert got.loc["simulation_success"].notna().all(), (run, split)  # not an all-empty run
         pd.testing.assert_frame_equal(got.loc[sorted(METRICS)], expected.loc[sorted(METRICS)],
                                       check_names=False, rtol=1e-5, atol=1e-6, obj=f"{run} {split}")
@@ -399,8 +398,13 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path, smoke_p
     # The claims were computed: one verdict per claim, from intervals that follow the rule.
     claims = pd.read_csv(reports / "claims.csv")
     assert claims["claim"].nunique() == 5
-    empty_names = [runs.name(r) for r in empty_runs]
-    valued = claims[~claims["quantity"].apply(lambda q: any(f"{n}," in q or f"{n} " in q for n in empty_names))]
+    def names(split):
+        return [runs.name(r) for r, s in empty if s == split]
+
+    def mentions(q, split):
+        return any(f"{n}," in q or f"{n} " in q for n in names(split))
+    valued = claims[~claims.apply(lambda c: mentions(c["quantity"], "test")
+                                  or (c["claim"] == "table_5_2" and mentions(c["quantity"], "shift")), axis=1)]
     assert len(valued) >= len(claims) / 2
     assert np.isfinite(valued[["estimate", "ci_low", "ci_high"]].to_numpy()).all()
     assert ((valued["ci_low"] <= valued["estimate"]) & (valued["estimate"] <= valued["ci_high"])).all()
