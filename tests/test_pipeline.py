@@ -398,13 +398,12 @@ def test_dvc_repro_smoke_produces_consistent_tables_and_claims(tmp_path, smoke_p
     # The claims were computed: one verdict per claim, from intervals that follow the rule.
     claims = pd.read_csv(reports / "claims.csv")
     assert claims["claim"].nunique() == 5
-    def names(split):
-        return [runs.name(r) for r, s in empty if s == split]
+    empty_names = {split: [runs.name(r) for r, s in empty if s == split] for split in ("test", "shift")}
 
-    def mentions(q, split):
-        return any(f"{n}," in q or f"{n} " in q for n in names(split))
-    valued = claims[~claims.apply(lambda c: mentions(c["quantity"], "test")
-                                  or (c["claim"] == "table_5_2" and mentions(c["quantity"], "shift")), axis=1)]
+    def mentions_empty(quantity, split):
+        return any(f"{n}," in quantity or f"{n} " in quantity for n in empty_names[split])
+    valued = claims[~claims.apply(lambda c: mentions_empty(c["quantity"], "test")
+                                  or (c["claim"] == "table_5_2" and mentions_empty(c["quantity"], "shift")), axis=1)]
     assert len(valued) >= len(claims) / 2
     assert np.isfinite(valued[["estimate", "ci_low", "ci_high"]].to_numpy()).all()
     assert ((valued["ci_low"] <= valued["estimate"]) & (valued["estimate"] <= valued["ci_high"])).all()

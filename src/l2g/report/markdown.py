@@ -6,6 +6,7 @@ import pandas as pd
 
 from l2g.metrics import COUNT_COLUMNS, METRICS
 from l2g.report.names import COLUMN_NAMES, METRIC_NAMES, NAN4, TOPS
+from l2g.study import Study
 
 
 def markdown_table(header: list[str], rows: list[list]) -> str:
@@ -43,7 +44,7 @@ def notes_markdown(params, names: dict[str, str]) -> str:
     seed_note = (f"seed {seeds[0]}" if len(seeds) == 1 else
                  f"seeds {', '.join(map(str, seeds))} (a run's cell: the mean of its seeds' values, each seed's "
                  "computed as a single-seed run's, the claims' average; each seed's value on its own row below)")
-    budget = params.curve.reported.removeprefix("variants/").rstrip("/")     # "x8"; "" for the study's own runs
+    budget = Study.reported(params).variant     # "x8"; "" for the study's own runs
     trained = (f" {budget}" if budget else "")
     return (f"Benchmark `{params.benchmark}`, scale `{params.scale}`{trained}, {seed_note}; runs from params.yaml: "
             + ", ".join(f"`{r}` ({n})" for r, n in names.items()) + ". Percent with one decimal; *diff* = "
